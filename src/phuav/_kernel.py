@@ -1,0 +1,346 @@
+"""The simulator's compiled physics: one RKMK4 step on SE(3) × R^k, batched.
+
+This is the only implementation of the closed-loop physics.  One call
+advances N vehicles by ``nsub`` fixed steps of length ``h`` while the rotor
+speed commands are held (the controller's zero-order hold).  The state of one
+vehicle is
+
+* the pose H^I_B on SE(3), advanced by a Runge–Kutta–Munthe-Kaas method of
+  order 4 (RKMK4, Hairer–Lubich–Wanner, Geometric Numerical Integration,
+  IV.8): the pose is always ``H₀ exp(u)``, exactly on the group;
+* the momentum P^B (15)–(16), the rotor speeds (first-order motor lag) and
+  the running energy integrals, advanced by the classical RK4 weights of the
+  same stages, so that every integral is integrated by the same method as the
+  state it accounts for.
+
+Energy integrals (columns of ``acc``), all in J:
+
+``ACC_DAMP``   ∫ Tᵀ K_d T dt, the damping-injection dissipation (51);
+``ACC_MISM``   ∫ Tᵀ (W_act − W_cl) dt, the power of the mismatch between the
+               actual rotor wrench and the continuous-time law at the true
+               state (saturation ΔW_c, zero-order hold, motor lag, sensing;
+               Remark 3);
+``ACC_CDISS``  energy dissipated in the contact (damper and friction);
+``ACC_WIND``   ∫ Tᵀ W_wind dt, work done by the wind on the vehicle;
+``ACC_ACT``    ∫ Tᵀ W_act dt, work done by the rotors;
+``ACC_CWORK``  ∫ (power into the wall) dt;
+``ACC_EXT``    ∫ Tᵀ W_ext dt, work of a user environment's wrench, held
+               between controller ticks.
+
+``held`` (N, 9) carries what is held between ticks: the wind velocity in Ψ_I
+(m/s) and a user environment's body wrench (τ, f).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ._jit import JIT, core
+from .controller import _damping_power, _ebpbc_wrench_into
+from .dynamics import _pdot_into, _twist_into
+from .se3 import _ad_apply, _mul4_into, _se3_exp_into
+
+# vehicle parameters (per vehicle)
+V_M, V_G, V_JINV, V_RE = 0, 1, 2, 11
+V_SIZE = 14
+# per-rotor parameters
+R_COL, R_KF, R_TAU = 0, 6, 7
+R_SIZE = 8
+# environment parameters (per vehicle)
+E_WALL, E_WP, E_WN, E_WK, E_WC, E_WMU, E_WEPS, E_DLIN, E_DQUAD = 0, 1, 4, 7, 8, 9, 10, 11, 12
+E_SIZE = 13
+# energy accumulators
+ACC_DAMP, ACC_MISM, ACC_CDISS, ACC_WIND, ACC_ACT, ACC_CWORK, ACC_EXT = 0, 1, 2, 3, 4, 5, 6
+ACC_SIZE = 7
+HELD_SIZE = 9
+# status codes
+ST_OK, ST_NONFINITE, ST_UNBOUNDED = 0, 1, 2
+#: Bounds beyond which a run is declared diverged.
+MAX_POSITION = 1.0e3  # m
+MAX_SPEED = 1.0e3  # m/s or rad/s
+
+
+@core
+def contact_force(env, H, T, r_E, F_B, out):
+    """Unilateral compliant wall at the tip, plus wind drag; body wrench in F_B.
+
+    Wall: penetration ``d = n·(p_w − p_E)``; normal force
+    ``F_n = max(0, k d + c ḋ)`` for d > 0 (a Kelvin–Voigt spring-damper that
+    never pulls); smooth Coulomb friction ``F_t = −μ F_n v_t/√(|v_t|² + ε²)``.
+    Wind: drag ``−(c₁ + c₂|v_rel|) v_rel`` at the CoM, v_rel = R v − w
+    (``out[3:6]`` holds w on entry).
+
+    ``out`` receives (F_n, power into the wall, contact dissipation rate,
+    wind power into the vehicle).
+    """
+    for i in range(6):
+        F_B[i] = 0.0
+    Fn = 0.0
+    p_in = 0.0
+    diss = 0.0
+    if env[E_WALL] > 0.5:
+        rx, ry, rz = r_E[0], r_E[1], r_E[2]
+        # tip velocity in Ψ_I: R (v + ω × r_E)
+        vb0 = T[3] + T[1] * rz - T[2] * ry
+        vb1 = T[4] + T[2] * rx - T[0] * rz
+        vb2 = T[5] + T[0] * ry - T[1] * rx
+        vI0 = H[0, 0] * vb0 + H[0, 1] * vb1 + H[0, 2] * vb2
+        vI1 = H[1, 0] * vb0 + H[1, 1] * vb1 + H[1, 2] * vb2
+        vI2 = H[2, 0] * vb0 + H[2, 1] * vb1 + H[2, 2] * vb2
+        p0 = H[0, 3] + H[0, 0] * rx + H[0, 1] * ry + H[0, 2] * rz
+        p1 = H[1, 3] + H[1, 0] * rx + H[1, 1] * ry + H[1, 2] * rz
+        p2 = H[2, 3] + H[2, 0] * rx + H[2, 1] * ry + H[2, 2] * rz
+        n0, n1, n2 = env[E_WN], env[E_WN + 1], env[E_WN + 2]
+        d = n0 * (env[E_WP] - p0) + n1 * (env[E_WP + 1] - p1) + n2 * (env[E_WP + 2] - p2)
+        if d > 0.0:
+            vn = n0 * vI0 + n1 * vI1 + n2 * vI2
+            ddot = -vn
+            k = env[E_WK]
+            Fn = k * d + env[E_WC] * ddot
+            if Fn < 0.0:
+                Fn = 0.0
+            vt0 = vI0 - vn * n0
+            vt1 = vI1 - vn * n1
+            vt2 = vI2 - vn * n2
+            vt2n = vt0 * vt0 + vt1 * vt1 + vt2 * vt2
+            eps = env[E_WEPS]
+            mu = env[E_WMU] * Fn / math.sqrt(vt2n + eps * eps)
+            F0 = Fn * n0 - mu * vt0
+            F1 = Fn * n1 - mu * vt1
+            F2 = Fn * n2 - mu * vt2
+            p_in = -(F0 * vI0 + F1 * vI1 + F2 * vI2)
+            diss = p_in - k * d * ddot
+            fb0 = H[0, 0] * F0 + H[1, 0] * F1 + H[2, 0] * F2
+            fb1 = H[0, 1] * F0 + H[1, 1] * F1 + H[2, 1] * F2
+            fb2 = H[0, 2] * F0 + H[1, 2] * F1 + H[2, 2] * F2
+            F_B[0] = ry * fb2 - rz * fb1
+            F_B[1] = rz * fb0 - rx * fb2
+            F_B[2] = rx * fb1 - ry * fb0
+            F_B[3] = fb0
+            F_B[4] = fb1
+            F_B[5] = fb2
+    p_wind = 0.0
+    c1 = env[E_DLIN]
+    c2 = env[E_DQUAD]
+    if c1 > 0.0 or c2 > 0.0:
+        v0 = H[0, 0] * T[3] + H[0, 1] * T[4] + H[0, 2] * T[5]
+        v1 = H[1, 0] * T[3] + H[1, 1] * T[4] + H[1, 2] * T[5]
+        v2 = H[2, 0] * T[3] + H[2, 1] * T[4] + H[2, 2] * T[5]
+        r0 = v0 - out[3]
+        r1 = v1 - out[4]
+        r2 = v2 - out[5]
+        s = -(c1 + c2 * math.sqrt(r0 * r0 + r1 * r1 + r2 * r2))
+        F0 = s * r0
+        F1 = s * r1
+        F2 = s * r2
+        p_wind = F0 * v0 + F1 * v1 + F2 * v2
+        F_B[3] += H[0, 0] * F0 + H[1, 0] * F1 + H[2, 0] * F2
+        F_B[4] += H[0, 1] * F0 + H[1, 1] * F1 + H[2, 1] * F2
+        F_B[5] += H[0, 2] * F0 + H[1, 2] * F1 + H[2, 2] * F2
+    out[0] = Fn
+    out[1] = p_in
+    out[2] = diss
+    out[3] = p_wind
+
+
+@core
+def _deriv(H, P, wr, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, T, dP, dwr, dacc, W):
+    """Right-hand side at one stage: body twist T, Ṗ, rotor accelerations and
+    the energy integrands.  ``W`` is scratch (6,) for the actuator wrench."""
+    m = veh[V_M]
+    Jinv = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            Jinv[i, j] = veh[V_JINV + 3 * i + j]
+    _twist_into(Jinv, m, P, T)
+    n = wr.shape[0]
+    Wcl = np.zeros(6)
+    if has_ctrl:
+        _ebpbc_wrench_into(ctrl, H, T, HID, Wcl)
+    if ideal:
+        for i in range(6):
+            W[i] = Wcl[i]
+        for k in range(n):
+            dwr[k] = 0.0
+    else:
+        for i in range(6):
+            W[i] = 0.0
+        for k in range(n):
+            lam = rot[k, R_KF] * wr[k] * wr[k]
+            for i in range(6):
+                W[i] += rot[k, R_COL + i] * lam
+            tau = rot[k, R_TAU]
+            dwr[k] = (wcmd[k] - wr[k]) / tau if tau > 0.0 else 0.0
+    p_act = 0.0
+    p_mism = 0.0
+    for i in range(6):
+        p_act += T[i] * W[i]
+        p_mism += T[i] * (W[i] - Wcl[i])
+    Wint = np.empty(6)
+    cinfo = np.empty(6)
+    cinfo[3] = held[0]
+    cinfo[4] = held[1]
+    cinfo[5] = held[2]
+    contact_force(env, H, T, veh[V_RE : V_RE + 3], Wint, cinfo)
+    Wtot = np.empty(6)
+    p_ext = 0.0
+    for i in range(6):
+        Wtot[i] = W[i] + Wint[i] + held[3 + i]
+        p_ext += T[i] * held[3 + i]
+    _pdot_into(m, veh[V_G], H, P, T, Wtot, dP)
+    dacc[ACC_DAMP] = _damping_power(ctrl, T) if has_ctrl else 0.0
+    dacc[ACC_MISM] = p_mism if has_ctrl else 0.0
+    dacc[ACC_CDISS] = cinfo[2]
+    dacc[ACC_WIND] = cinfo[3]
+    dacc[ACC_ACT] = p_act
+    dacc[ACC_CWORK] = cinfo[1]
+    dacc[ACC_EXT] = p_ext
+
+
+@core
+def _dexpinv(u, K, out):
+    """out = K + ½[u, K] + (1/12)[u, [u, K]]: dexp⁻¹_{−u} truncated for order 4."""
+    b1 = np.empty(6)
+    b2 = np.empty(6)
+    _ad_apply(u, K, b1)
+    _ad_apply(u, b1, b2)
+    for i in range(6):
+        out[i] = K[i] + 0.5 * b1[i] + b2[i] / 12.0
+
+
+@core
+def _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl):
+    """One RKMK4 step of length h, in place."""
+    n = wr.shape[0]
+    H0 = H.copy()
+    Hs = np.empty((4, 4))
+    E = np.empty((4, 4))
+    Ks = np.zeros((4, 6))
+    dPs = np.zeros((4, 6))
+    dws = np.zeros((4, n))
+    das = np.zeros((4, ACC_SIZE))
+    Ps = np.empty(6)
+    ws = np.empty(n)
+    T = np.empty(6)
+    u = np.zeros(6)
+    W = np.empty(6)
+    Ka = np.empty(6)
+    coef = (0.0, 0.5, 0.5, 1.0)
+    for s in range(4):
+        c = coef[s]
+        if s == 0:
+            Hs[:, :] = H0
+            Ps[:] = P
+            ws[:] = wr
+        else:
+            for i in range(6):
+                u[i] = c * h * Ks[s - 1, i]
+            _se3_exp_into(u, E)
+            _mul4_into(H0, E, Hs)
+            for i in range(6):
+                Ps[i] = P[i] + c * h * dPs[s - 1, i]
+            for k in range(n):
+                ws[k] = wr[k] + c * h * dws[s - 1, k]
+        _deriv(
+            Hs,
+            Ps,
+            ws,
+            veh,
+            rot,
+            ctrl,
+            HID,
+            env,
+            held,
+            wcmd,
+            ideal,
+            has_ctrl,
+            T,
+            dPs[s],
+            dws[s],
+            das[s],
+            W,
+        )
+        if s == 0:
+            Ks[0, :] = T
+        else:
+            _dexpinv(u, T, Ka)
+            Ks[s, :] = Ka
+    for i in range(6):
+        u[i] = h / 6.0 * (Ks[0, i] + 2.0 * Ks[1, i] + 2.0 * Ks[2, i] + Ks[3, i])
+        P[i] += h / 6.0 * (dPs[0, i] + 2.0 * dPs[1, i] + 2.0 * dPs[2, i] + dPs[3, i])
+    for k in range(n):
+        wr[k] += h / 6.0 * (dws[0, k] + 2.0 * dws[1, k] + 2.0 * dws[2, k] + dws[3, k])
+    for a in range(ACC_SIZE):
+        acc[a] += h / 6.0 * (das[0, a] + 2.0 * das[1, a] + 2.0 * das[2, a] + das[3, a])
+    _se3_exp_into(u, E)
+    _mul4_into(H0, E, H)
+
+
+@core
+def _check(H, P):
+    for i in range(3):
+        for j in range(4):
+            if not math.isfinite(H[i, j]):
+                return ST_NONFINITE
+    for i in range(6):
+        if not math.isfinite(P[i]):
+            return ST_NONFINITE
+    if abs(H[0, 3]) > MAX_POSITION or abs(H[1, 3]) > MAX_POSITION or abs(H[2, 3]) > MAX_POSITION:
+        return ST_UNBOUNDED
+    return ST_OK
+
+
+def _advance(
+    H, P, wr, acc, veh, rot, ctrl, HID, env, held, wcmd, h, nsub, ideal, has_ctrl, status, contact
+):
+    """Advance every vehicle with status OK by ``nsub`` steps of ``h``.
+
+    ``contact[i]`` receives (F_n, power into wall, dissipation rate, wind
+    power) at the end state, for the force sensor.
+    """
+    N = H.shape[0]
+    for i in prange(N):
+        if status[i] != ST_OK:
+            continue
+        for _ in range(nsub):
+            _rkmk4_step(
+                H[i],
+                P[i],
+                wr[i],
+                acc[i],
+                h,
+                veh[i],
+                rot[i],
+                ctrl[i],
+                HID[i],
+                env[i],
+                held[i],
+                wcmd[i],
+                ideal,
+                has_ctrl,
+            )
+            st = _check(H[i], P[i])
+            if st != ST_OK:
+                status[i] = st
+                break
+        T = np.empty(6)
+        Jinv = np.empty((3, 3))
+        for a in range(3):
+            for b in range(3):
+                Jinv[a, b] = veh[i, V_JINV + 3 * a + b]
+        _twist_into(Jinv, veh[i, V_M], P[i], T)
+        F = np.empty(6)
+        info = np.empty(6)
+        info[3] = held[i, 0]
+        info[4] = held[i, 1]
+        info[5] = held[i, 2]
+        contact_force(env[i], H[i], T, veh[i, V_RE : V_RE + 3], F, info)
+        for a in range(4):
+            contact[i, a] = info[a]
+
+
+advance_serial = njit(**JIT)(_advance)
+advance_parallel = njit(parallel=True, cache=True, fastmath=False, error_model="numpy")(_advance)

@@ -1,0 +1,204 @@
+"""Command line: ``phuav run | list | show | limits``.
+
+Errors a user can cause (a typo in a scenario, a missing file, a bad gain)
+print one line and exit with status 2; ``--debug`` shows the traceback.  A run
+that diverges saves what it logged, says why, and exits with status 3.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="phuav",
+        description="Port-Hamiltonian passivity-based control on SE(3) of a fully-actuated "
+        "hexarotor (Rashad, Califano, Stramigioli, RA-L 2019): simulator and experiments.",
+    )
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    r = sub.add_parser("run", help="run a scenario (built-in name or a .toml file)")
+    r.add_argument("scenario", help="built-in name (see `phuav list`) or path to a .toml file")
+    r.add_argument("--out", default=None, help="output folder (default out/NAME)")
+    r.add_argument("--duration", type=float, default=None, help="override the duration (s)")
+    r.add_argument("--ideal", action="store_true",
+                   help="ideal actuation: continuous law, no motor lag, no limits")
+    r.add_argument("--no-plots", action="store_true", help="skip the figures")
+    r.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a scenario field, e.g. controller.K_t=[20,20,20]")
+    r.add_argument("--seed", type=int, default=None, help="override the seed")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    sub.add_parser("list", help="list the built-in scenarios")
+    s = sub.add_parser("show", help="print a built-in scenario's TOML, for copying")
+    s.add_argument("name")
+
+    li = sub.add_parser("limits", help="actuator limits: largest hover roll and push force")
+    li.add_argument("--out", default=None, help="folder for the trade-off plot")
+    li.add_argument("--idle", type=float, default=None, help="idle thrust (N)")
+    li.add_argument("--alpha", type=float, default=47.0, help="cant angle α* (deg)")
+    return p
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return _dispatch(args)
+    except KeyboardInterrupt:
+        print("phuav: interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, TypeError, FileNotFoundError, OSError) as e:
+        if args.debug:
+            raise
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        print(f"phuav: error: {msg}", file=sys.stderr)
+        return 2
+
+
+def _dispatch(args) -> int:
+    if args.cmd == "list":
+        from .scenario import builtin_names, load_scenario
+
+        for n in builtin_names():
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                sc = load_scenario(n)
+            print(f"{n:16s} {sc.description}")
+        return 0
+    if args.cmd == "show":
+        from .scenario import builtin_text
+
+        print(builtin_text(args.name), end="")
+        return 0
+    if args.cmd == "limits":
+        return _limits(args)
+    return _run(args)
+
+
+def _limits(args) -> int:
+    from . import limits
+    from .vehicle import Hexarotor
+
+    veh = Hexarotor.betax(thrust_min=args.idle, alpha_deg=args.alpha)
+    print(limits.format_report(veh))
+    if args.out:
+        d = Path(args.out)
+        d.mkdir(parents=True, exist_ok=True)
+        fig = limits.plot_limits()
+        fig.savefig(d / "limits.png", dpi=110)
+        print(f"wrote {d / 'limits.png'}")
+    return 0
+
+
+def _run(args) -> int:
+    from .plotting import save_figures
+    from .scenario import build, load_scenario
+
+    overrides = list(args.set)
+    if args.duration is not None:
+        overrides.append(f"duration={args.duration!r}")
+    if args.seed is not None:
+        overrides.append(f"seed={args.seed}")
+    if args.ideal:
+        overrides.append("ideal=true")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sc = load_scenario(args.scenario, overrides)
+        sim, H0, T0 = build(sc)
+    for w in caught:
+        print(f"phuav: warning: {w.message}", file=sys.stderr)
+    out = Path(args.out) if args.out else Path("out") / sc.name
+    show = not args.quiet and sys.stderr.isatty()
+    t0 = time.perf_counter()
+    res = _run_with_progress(sim, sc, H0, T0, show)
+    wall = time.perf_counter() - t0
+    res.meta["scenario_name"] = sc.name
+    res.save(out, scenario=sc.model_dump(mode="json"))
+    if not args.no_plots:
+        save_figures(res, out, kind=sc.name)
+    _print_summary(res, sc, out, wall)
+    return 0 if res.ok else 3
+
+
+def _run_with_progress(sim, sc, H0, T0, show):
+    if not show:
+        return sim.run(sc.duration, H0=H0, T0=T0)
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                  TextColumn("{task.completed:.0f}/{task.total:.0f} s"), TimeRemainingColumn(),
+                  transient=True) as prog:
+        task = prog.add_task(sc.name, total=sc.duration)
+        last = [0.0]
+
+        def tick(t):
+            if t - last[0] >= 0.5 or t >= sc.duration:
+                prog.update(task, completed=t)
+                last[0] = t
+
+        return sim.run(sc.duration, H0=H0, T0=T0, progress=tick)
+
+
+def _print_summary(res, sc, out, wall):
+    from rich.console import Console
+    from rich.table import Table
+
+    s = res.summary()
+    con = Console(highlight=False)
+    tab = Table(title=f"{sc.name} ({'ideal' if sc.ideal else 'realistic'} actuation)",
+                show_header=False)
+    tab.add_row("ended", s["reason"])
+    tab.add_row("settling time", _fmt(s["settling_time_s"], "s"))
+    tab.add_row("max / final position error", f"{s['max_position_error_m']:.3f} / "
+                f"{s['final_position_error_m']:.4f} m")
+    tab.add_row("max attitude error", f"{s['max_attitude_error_deg']:.2f} deg")
+    tab.add_row("max contact force", f"{s['max_force_normal_N']:.2f} N")
+    tab.add_row("time saturated per rotor", ", ".join(f"{x:.1f}" for x in s["time_saturated_s"])
+                + " s")
+    if "energy_balance_residual_J" in s:
+        tab.add_row("energy-balance residual", f"{s['energy_balance_residual_J']:.2e} J "
+                    f"({s['energy_balance_relative']:.1e} of max H_cl)")
+    tab.add_row("wall-clock", f"{wall:.2f} s")
+    con.print(tab)
+    df = res.to_pandas()
+    n = res.meta.get("n_rotors", 6)
+    if sc.environment.wall is not None:
+        fmax = df["force_normal"].max()
+        i = int(df["force_normal"].to_numpy().argmax())
+        low = [k + 1 for k in range(n) if df[f"sat_low_{k + 1}"].iloc[max(i - 50, 0):].any()]
+        con.print(f"max normal force {fmax:.2f} N (measured {df['force_measured'].max():.2f} N); "
+                  f"rotors at the lower limit: {low or 'none'}")
+    if sc.name == "tilted-hover" or "tilted" in sc.name:
+        dt = np.diff(df["t"].to_numpy(), append=df["t"].iloc[-1])
+        for k in range(n):
+            off = float(((df[f"pwm_{k + 1}"] <= 0.0) * dt).sum())
+            if off > 0:
+                con.print(f"rotor {k + 1} commanded to zero PWM for {off:.1f} s")
+        m = df["t"] >= 130.0
+        if m.any():
+            con.print(f"roll for t >= 130 s: mean {df['roll'][m].mean():.2f} deg, "
+                      f"max drift {np.hypot(df['x'] - df['x_d'], df['y'] - df['y_d'])[m].max():.3f} m")
+    if sc.paper.notes:
+        con.print(f"paper: {sc.paper.notes}")
+    con.print(f"wrote {out}/log.csv, metadata.json" + ("" if not (out / "overview.png").exists()
+                                                       else " and figures"))
+    if not res.ok:
+        con.print(f"[red]run diverged: {res.reason()}[/red]")
+
+
+def _fmt(x, unit):
+    return "not settled" if not np.isfinite(x) else f"{x:.2f} {unit}"
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

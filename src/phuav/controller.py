@@ -1,0 +1,373 @@
+"""The energy-balancing passivity-based controller on SE(3) (Section V of [R19]).
+
+Error coordinates: ``H^D_CS = (H^I_D)⁻¹ H^I_B H^B_CS``, ``R := R^D_CS``,
+``ξ := ξ^D_CS``.  The added energy is the spatial-spring potential (33)::
+
+    H_p(R, ξ) = ¼ ξᵀ K_t ξ + ¼ ξᵀ R K_t Rᵀ ξ − tr(G_o (R − I))
+
+minus gravity (32); the control law (36)–(40)::
+
+    τ̃^CS_p = −2 sk(G_o R) − sk(G_t Rᵀ ξ̃ ξ̃ R)                 (37)
+    f^CS_p  = −½ (Rᵀ K_t + K_t Rᵀ) ξ                          (38), (43), (46)
+    f^CS_grv = −m Rᵀ R^D_I g,  τ^CS_grv = ξ̃^CS_B f^CS_grv      (39), (47)
+    W^B_di = −K_d T^{B,I}_B                                   (40)
+    W^B_c = Ad_{H^CS_B}ᵀ (W^CS_p − W^CS_grv) + W^B_di          (36)
+
+with co-stiffness ``G = ½ tr(K) I − K`` (34).  The closed-loop energy is
+``H_cl = ½ Pᵀ I⁻¹ P + H_p`` and, with ideal actuation,
+``dH_cl/dt = −Tᵀ K_d T + Tᵀ W^B_int`` (51), (54).
+
+The law is one numba core, :func:`_ebpbc_wrench_into`, used by the batched
+:meth:`EBPBC.wrench` and by the simulator's kernel when actuation is ideal.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from . import se3
+from ._jit import core, gufunc
+from .se3 import _AdT_apply, _inv_into, _mul4_into
+
+__all__ = ["EBPBC", "costiffness", "stiffness", "principal_axes", "AssumptionWarning"]
+
+# Layout of the controller's parameter vector, shared with the kernel.
+C_M, C_G = 0, 1
+C_KT, C_GT, C_GO, C_KD, C_HCS = 2, 11, 20, 29, 65
+C_SIZE = 81
+
+
+class AssumptionWarning(UserWarning):
+    """A gain choice breaks an assumption of the paper's analysis."""
+
+
+# ------------------------------------------------------------------ cores
+@core
+def _unpack(c, off, n):
+    """Contiguous n×n copy of the row-major block c[off : off + n²]."""
+    A = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            A[i, j] = c[off + n * i + j]
+    return A
+
+
+@core
+def _mm3(A, B):
+    C = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return C
+
+
+@core
+def _mv3(A, x):
+    y = np.empty(3)
+    for i in range(3):
+        y[i] = A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2]
+    return y
+
+
+@core
+def _mtv3(A, x):
+    y = np.empty(3)
+    for i in range(3):
+        y[i] = A[0, i] * x[0] + A[1, i] * x[1] + A[2, i] * x[2]
+    return y
+
+
+@core
+def _error_pose(c, H_IB, H_ID, H_DCS):
+    """H^D_CS = (H^I_D)⁻¹ H^I_B H^B_CS (Section V-A)."""
+    Hdi = np.empty((4, 4))
+    tmp = np.empty((4, 4))
+    _inv_into(H_ID, Hdi)
+    _mul4_into(Hdi, H_IB, tmp)
+    _mul4_into(tmp, _unpack(c, C_HCS, 4), H_DCS)
+
+
+@core
+def _spring_wrench_cs(c, R, xi, W):
+    """W^CS_p = (τ_p, f_p) of (37)–(38) at R = R^D_CS, ξ = ξ^D_CS."""
+    Kt = _unpack(c, C_KT, 3)
+    Gt = _unpack(c, C_GT, 3)
+    Go = _unpack(c, C_GO, 3)
+    # τ_o = −2 vee sk(G_o R) (42)
+    A = _mm3(Go, R)
+    t0 = -(A[2, 1] - A[1, 2])
+    t1 = -(A[0, 2] - A[2, 0])
+    t2 = -(A[1, 0] - A[0, 1])
+    # τ_t2 = −vee sk(G_t Rᵀ ξ̃ ξ̃ R) (45); Rᵀ ξ̃ ξ̃ R = (Rᵀξ)~²
+    y = _mtv3(R, xi)
+    Y2 = np.empty((3, 3))
+    yy = y[0] * y[0] + y[1] * y[1] + y[2] * y[2]
+    for i in range(3):
+        for j in range(3):
+            Y2[i, j] = y[i] * y[j]
+        Y2[i, i] -= yy
+    B = _mm3(Gt, Y2)
+    W[0] = t0 - 0.5 * (B[2, 1] - B[1, 2])
+    W[1] = t1 - 0.5 * (B[0, 2] - B[2, 0])
+    W[2] = t2 - 0.5 * (B[1, 0] - B[0, 1])
+    # f_p = −½ (Rᵀ K_t ξ + K_t Rᵀ ξ) (43), (46)
+    a = _mtv3(R, _mv3(Kt, xi))
+    b = _mv3(Kt, y)
+    for i in range(3):
+        W[3 + i] = -0.5 * (a[i] + b[i])
+
+
+@core
+def _ebpbc_wrench_into(c, H_IB, T, H_ID, out):
+    """Body control wrench W^B_c (τ, f) of (36)–(40) for one vehicle."""
+    H_DCS = np.empty((4, 4))
+    _error_pose(c, H_IB, H_ID, H_DCS)
+    R = H_DCS[:3, :3]
+    xi = H_DCS[:3, 3]
+    Wcs = np.empty(6)
+    _spring_wrench_cs(c, R, xi, Wcs)
+    # gravity compensation (39), (47): f_grv = −m Rᵀ R^D_I g ẑ; R^D_I ẑ = row 3 of R^I_D
+    mg = c[C_M] * c[C_G]
+    gD = np.empty(3)
+    gD[0] = H_ID[2, 0] * mg
+    gD[1] = H_ID[2, 1] * mg
+    gD[2] = H_ID[2, 2] * mg
+    fg = _mtv3(R, gD)
+    H_CSB = np.empty((4, 4))
+    _inv_into(_unpack(c, C_HCS, 4), H_CSB)
+    # τ_grv = ξ^CS_B × f_grv, with f_grv = −fg
+    x0 = H_CSB[0, 3]
+    x1 = H_CSB[1, 3]
+    x2 = H_CSB[2, 3]
+    Wcs[0] += x1 * fg[2] - x2 * fg[1]
+    Wcs[1] += x2 * fg[0] - x0 * fg[2]
+    Wcs[2] += x0 * fg[1] - x1 * fg[0]
+    Wcs[3] += fg[0]
+    Wcs[4] += fg[1]
+    Wcs[5] += fg[2]
+    _AdT_apply(H_CSB, Wcs, out)
+    for i in range(6):
+        s = 0.0
+        for j in range(6):
+            s += c[C_KD + 6 * i + j] * T[j]
+        out[i] -= s
+
+
+@core
+def _ebpbc_potential(c, H_IB, H_ID):
+    """Elastic potential H_p of (33) at the error pose."""
+    H_DCS = np.empty((4, 4))
+    _error_pose(c, H_IB, H_ID, H_DCS)
+    R = H_DCS[:3, :3]
+    xi = H_DCS[:3, 3]
+    Kt = _unpack(c, C_KT, 3)
+    Rtx = _mtv3(R, xi)
+    a = _mv3(Kt, xi)
+    b = _mv3(Kt, Rtx)
+    e = 0.25 * (xi[0] * a[0] + xi[1] * a[1] + xi[2] * a[2])
+    e += 0.25 * (Rtx[0] * b[0] + Rtx[1] * b[1] + Rtx[2] * b[2])
+    for i in range(3):
+        for j in range(3):
+            e -= c[C_GO + 3 * i + j] * (R[j, i] - (1.0 if i == j else 0.0))
+    return e
+
+
+@core
+def _damping_power(c, T):
+    """Tᵀ K_d T, the power dissipated by damping injection (40), (51)."""
+    s = 0.0
+    for i in range(6):
+        for j in range(6):
+            s += T[i] * c[C_KD + 6 * i + j] * T[j]
+    return s
+
+
+@gufunc(["void(f8[:], f8[:,:], f8[:], f8[:,:], f8[:])"], "(p),(n,n),(m),(n,n)->(m)")
+def _g_wrench(c, H_IB, T, H_ID, out):
+    _ebpbc_wrench_into(c, H_IB, T, H_ID, out)
+
+
+@gufunc(["void(f8[:], f8[:,:], f8[:,:], f8[:])"], "(p),(n,n),(n,n)->()")
+def _g_potential(c, H_IB, H_ID, out):
+    out[0] = _ebpbc_potential(c, H_IB, H_ID)
+
+
+# --------------------------------------------------------------- helpers
+def costiffness(K) -> np.ndarray:
+    """Co-stiffness G = ½ tr(K) I − K (34), batched (..., 3, 3)."""
+    K = np.asarray(K, dtype=np.float64)
+    return 0.5 * np.trace(K, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) - K
+
+
+def stiffness(G) -> np.ndarray:
+    """Stiffness K = tr(G) I − G (34), the inverse of :func:`costiffness`."""
+    G = np.asarray(G, dtype=np.float64)
+    return np.trace(G, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) - G
+
+
+def principal_axes(K):
+    """Principal stiffnesses Λ and axes R_x with K = R_x Λ R_xᵀ (35).
+
+    Returns ``(Lambda, Gamma, R_x)``: principal stiffnesses, the co-stiffnesses
+    γ_i = ½ tr(Λ) − λ_i of (34) along the same axes, and R_x ∈ SO(3) whose
+    columns e_x1..e_x3 are the axes.
+    """
+    K = np.asarray(K, dtype=np.float64)
+    lam, Rx = np.linalg.eigh(K)
+    if np.linalg.det(Rx) < 0:
+        Rx[:, 2] *= -1.0
+    gam = 0.5 * lam.sum() - lam
+    return lam, gam, Rx
+
+
+def _matrix(name, value, shape, unit):
+    a = np.asarray(value, dtype=np.float64)
+    if a.shape == (shape[0],):
+        a = np.diag(a)
+    if a.shape != shape:
+        raise ValueError(
+            f"{name} must be a {shape[0]}x{shape[1]} matrix or a length-{shape[0]} "
+            f"diagonal ({unit}); got shape {a.shape}"
+        )
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or Inf")
+    if np.max(np.abs(a - a.T)) > 1e-12 * max(1.0, np.max(np.abs(a))):
+        raise ValueError(
+            f"{name} must be symmetric; max |{name} − {name}ᵀ| = {np.max(np.abs(a - a.T)):.3g}"
+        )
+    return 0.5 * (a + a.T)
+
+
+def _require_pd(name, a):
+    ev, evec = np.linalg.eigh(a)
+    if ev[0] <= 0.0:
+        raise ValueError(
+            f"{name} must be positive definite; its eigenvalue {ev[0]:.4g} along axis "
+            f"{np.round(evec[:, 0], 3).tolist()} is not"
+        )
+
+
+class EBPBC:
+    """Energy-balancing passivity-based controller of [R19], (33)–(40).
+
+    Parameters (keyword only)
+    ----------
+    K_t : (3, 3) or (3,) N/m, translational stiffness, symmetric positive definite
+        (non-diagonal allowed: its eigenvectors are the principal axes).
+    K_o : (3, 3) or (3,) N·m/rad, orientational stiffness; or give ``G_o``, the
+        co-stiffness (34), instead.
+    K_d : (6, 6) or (6,), damping injection (40), rotational (N·m·s/rad) first.
+    mass : kg, the mass used for gravity compensation (39).
+    H_B_CS : (4, 4) centre of stiffness Ψ_CS in Ψ_B: identity for motion control,
+        the end-effector tip for interaction control (Section VI).
+    g : m/s², gravitational acceleration (g = g ẑ_I points up, MODEL.md §1).
+    """
+
+    def __init__(self, *, K_t, K_d, mass, K_o=None, G_o=None, H_B_CS=None, g=9.81):
+        self.K_t = _matrix("K_t", K_t, (3, 3), "N/m")
+        _require_pd("K_t", self.K_t)
+        if (K_o is None) == (G_o is None):
+            raise ValueError("give exactly one of K_o (stiffness) or G_o (co-stiffness)")
+        if K_o is not None:
+            self.K_o = _matrix("K_o", K_o, (3, 3), "N m/rad")
+        else:
+            self.K_o = stiffness(_matrix("G_o", G_o, (3, 3), "N m/rad"))
+        _require_pd("K_o", self.K_o)
+        self.K_d = _matrix("K_d", K_d, (6, 6), "rotational N m s/rad, then N s/m")
+        _require_pd("K_d", self.K_d)
+        self.mass = float(mass)
+        if not (math.isfinite(self.mass) and self.mass > 0):
+            raise ValueError(f"mass must be a finite positive number (kg); got {mass!r}")
+        self.g = float(g)
+        if not math.isfinite(self.g):
+            raise ValueError(f"g must be finite; got {g!r}")
+        self.H_B_CS = np.eye(4) if H_B_CS is None else se3.check_pose(H_B_CS, "H_B_CS").copy()
+        self.G_t = costiffness(self.K_t)
+        self.G_o = costiffness(self.K_o)
+        self._check_assumption_1()
+        c = np.zeros(C_SIZE)
+        c[C_M] = self.mass
+        c[C_G] = self.g
+        c[C_KT : C_KT + 9] = self.K_t.ravel()
+        c[C_GT : C_GT + 9] = self.G_t.ravel()
+        c[C_GO : C_GO + 9] = self.G_o.ravel()
+        c[C_KD : C_KD + 36] = self.K_d.ravel()
+        c[C_HCS : C_HCS + 16] = self.H_B_CS.ravel()
+        c.setflags(write=False)
+        self._c = c
+
+    def _check_assumption_1(self):
+        _, gam, _ = principal_axes(self.K_o)
+        gap = np.min(np.abs(np.subtract.outer(gam, gam))[np.triu_indices(3, 1)])
+        if gap < 1e-9 * max(1.0, np.max(np.abs(gam))):
+            warnings.warn(
+                f"Assumption 1 fails: the principal orientational co-stiffnesses "
+                f"{np.round(np.sort(gam), 6).tolist()} (G_o = ½ tr(K_o) I − K_o) are not "
+                f"distinct, so the equilibria (50) are not isolated (a continuum of "
+                f"rotations by π); make the principal stiffnesses of K_o distinct",
+                AssumptionWarning,
+                stacklevel=3,
+            )
+
+    # -------------------------------------------------------- the law
+    @property
+    def params(self) -> np.ndarray:
+        """Packed parameter vector read by the compiled kernel (read-only)."""
+        return self._c
+
+    def wrench(self, H_IB, T_B, H_ID) -> np.ndarray:
+        """Body control wrench W^B_c = (τ, f) of (36)–(40), batched (..., 6).
+
+        H_IB : (..., 4, 4) body pose; T_B : (..., 6) body twist (ω, v);
+        H_ID : (..., 4, 4) pose of the desired frame Ψ_D in Ψ_I.
+        """
+        return _g_wrench(self._c, _pose(H_IB, "H_IB"), _twist(T_B), _pose(H_ID, "H_ID"))
+
+    def potential(self, H_IB, H_ID) -> np.ndarray:
+        """Elastic potential H_p of (33) at the error pose, batched (...)."""
+        return _g_potential(self._c, _pose(H_IB, "H_IB"), _pose(H_ID, "H_ID"))
+
+    def energy(self, inertia, H_IB, P, H_ID) -> np.ndarray:
+        """Closed-loop energy H_cl = ½ Pᵀ I⁻¹ P + H_p (48), batched (...)."""
+        from .dynamics import kinetic_energy
+
+        return kinetic_energy(inertia, P) + self.potential(H_IB, H_ID)
+
+    def dissipation(self, T_B) -> np.ndarray:
+        """Damping power Tᵀ K_d T (51), batched (...)."""
+        T = _twist(T_B)
+        return np.einsum("...i,ij,...j->...", T, self.K_d, T)
+
+    def with_center_of_stiffness(self, H_B_CS) -> EBPBC:
+        """The same gains with another centre of stiffness."""
+        return EBPBC(
+            K_t=self.K_t, K_o=self.K_o, K_d=self.K_d, mass=self.mass, H_B_CS=H_B_CS, g=self.g
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"EBPBC(K_t={np.round(self.K_t, 4).tolist()}, K_o={np.round(self.K_o, 4).tolist()}, "
+            f"K_d=diag{np.round(np.diag(self.K_d), 4).tolist()}, mass={self.mass}, "
+            f"CS at {np.round(self.H_B_CS[:3, 3], 4).tolist()})"
+        )
+
+
+def _f(x):
+    return np.asarray(x, dtype=np.float64)
+
+
+def _pose(x, name):
+    a = _f(x)
+    if a.ndim < 2 or a.shape[-2:] != (4, 4):
+        raise ValueError(f"{name} must be a pose of shape (..., 4, 4); got shape {a.shape}")
+    return a
+
+
+def _twist(x, name="T_B"):
+    a = _f(x)
+    if a.ndim < 1 or a.shape[-1] != 6:
+        raise ValueError(f"{name} must be a twist (ω, v) of shape (..., 6); got shape {a.shape}")
+    return a

@@ -1,0 +1,219 @@
+"""Environments: a compliant wall touched by the end-effector, and wind.
+
+The physics of both lives in the compiled kernel (``_kernel.contact_force``),
+evaluated at every integrator stage; this module holds their parameters, the
+seeded gust generator and the wall's force/torque sensor.
+
+Contact (documented choices; the paper gives no numbers): the wall is a plane
+through ``point`` with unit ``normal`` pointing out of the wall, into free
+space.  At the tip's penetration ``d > 0`` it pushes back with
+``F_n = max(0, k d + c ḋ)``: a Kelvin–Voigt spring-damper that never pulls.
+``k = 1e4 N/m`` (1 mm of deflection per 10 N, the order of a rigidly mounted
+ATI Mini40 on an aluminium frame plus the rod's tip compliance) and
+``c = 100 N·s/m`` (0.4 of critical damping for the vehicle's 1.73 kg) keep the
+contact stiff yet resolved by the 1 ms physics step (ω h ≈ 0.08).  Friction is
+Coulomb's, regularised as ``−μ F_n v_t / √(|v_t|² + ε²)`` with μ = 0.3 and
+ε = 1 cm/s: a smaller ε makes the friction law stiffer than the 1 ms step
+resolves (its slope μ F_n/ε over the tip's effective mass must stay well
+below 1/h; with ε = 1 mm/s the energy balance no longer closed).  The contact
+is passive: the energy it stores (½ k d²) and dissipates are both reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._kernel import (
+    E_DLIN,
+    E_DQUAD,
+    E_SIZE,
+    E_WALL,
+    E_WC,
+    E_WEPS,
+    E_WK,
+    E_WMU,
+    E_WN,
+    E_WP,
+)
+
+__all__ = ["Wall", "Wind", "ForceSensor", "Environment"]
+
+
+def _vec3(name, v):
+    a = np.asarray(v, dtype=np.float64)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be 3 finite numbers; got {v!r}")
+    return a
+
+
+def _nonneg(name, v, unit):
+    v = float(v)
+    if not np.isfinite(v) or v < 0:
+        raise ValueError(f"{name} must be a finite number >= 0 ({unit}); got {v}")
+    return v
+
+
+@dataclass(frozen=True)
+class ForceSensor:
+    """The wall's 6-axis force/torque sensor (the paper's ATI Mini40).
+
+    noise_std : N, white noise on each reading (Mini40 resolution ≈ 0.01 N).
+    bias : N, constant offset.
+    cutoff_hz : first-order low-pass cut-off; 0 disables filtering.
+    """
+
+    noise_std: float = 0.02
+    bias: float = 0.0
+    cutoff_hz: float = 0.0
+
+    def __post_init__(self):
+        _nonneg("sensor.noise_std", self.noise_std, "N")
+        _nonneg("sensor.cutoff_hz", self.cutoff_hz, "Hz")
+
+
+@dataclass(frozen=True)
+class Wall:
+    """A plane the tip can push on (unilateral, compliant, with friction)."""
+
+    point: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    normal: tuple[float, float, float] = (-1.0, 0.0, 0.0)
+    stiffness: float = 1.0e4
+    damping: float = 100.0
+    friction: float = 0.3
+    friction_eps: float = 1.0e-2
+    sensor: ForceSensor = field(default_factory=ForceSensor)
+
+    def __post_init__(self):
+        p = _vec3("wall.point", self.point)
+        n = _vec3("wall.normal", self.normal)
+        nn = np.linalg.norm(n)
+        if nn < 1e-9:
+            raise ValueError("wall.normal must be non-zero")
+        object.__setattr__(self, "point", tuple(p.tolist()))
+        object.__setattr__(self, "normal", tuple((n / nn).tolist()))
+        if not float(self.stiffness) > 0:
+            raise ValueError(f"wall.stiffness must be > 0 N/m; got {self.stiffness}")
+        _nonneg("wall.damping", self.damping, "N s/m")
+        _nonneg("wall.friction", self.friction, "Coulomb coefficient")
+        if not float(self.friction_eps) > 0:
+            raise ValueError(f"wall.friction_eps must be > 0 m/s; got {self.friction_eps}")
+
+    def storage(self, penetration) -> np.ndarray:
+        """Elastic energy ½ k max(d, 0)² stored in the wall (J)."""
+        d = np.maximum(np.asarray(penetration, dtype=np.float64), 0.0)
+        return 0.5 * self.stiffness * d * d
+
+    def penetration(self, p_tip) -> np.ndarray:
+        """d = n·(p_w − p_tip), > 0 in contact; p_tip (..., 3) in Ψ_I."""
+        return (np.asarray(self.point) - np.asarray(p_tip)) @ np.asarray(self.normal)
+
+
+@dataclass(frozen=True)
+class Wind:
+    """Wind acting on the body as drag: constant mean plus seeded gusts.
+
+    mean : m/s, mean wind velocity in Ψ_I.
+    gust_std : m/s, standard deviation of the gusts on each axis.
+    correlation_time : s, of the first-order (Dryden-form) gust filter
+        ``u_{k+1} = a u_k + σ √(1 − a²) n_k``, ``a = exp(−Δt/τ)``; for the
+        Dryden model τ = L/V (turbulence scale over airspeed).
+    drag_linear : N·s/m; drag_quadratic : N·s²/m² (≈ ½ ρ C_d A; 0.06 for a
+        0.5 m hexarotor with C_d A ≈ 0.1 m²).
+    """
+
+    mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_std: float = 0.0
+    correlation_time: float = 2.0
+    drag_linear: float = 0.0
+    drag_quadratic: float = 0.06
+
+    def __post_init__(self):
+        object.__setattr__(self, "mean", tuple(_vec3("wind.mean", self.mean).tolist()))
+        _nonneg("wind.gust_std", self.gust_std, "m/s")
+        if not float(self.correlation_time) > 0:
+            raise ValueError(f"wind.correlation_time must be > 0 s; got {self.correlation_time}")
+        _nonneg("wind.drag_linear", self.drag_linear, "N s/m")
+        _nonneg("wind.drag_quadratic", self.drag_quadratic, "N s^2/m^2")
+
+
+class ExternalWrench:
+    """Protocol of a user environment evaluated in Python at the controller rate.
+
+    ``wrench(t, H_IB, T_B) -> (N, 6)`` body wrench (τ, f), held between ticks;
+    its work is reported in the energy balance (``E_ext``).  Built-in walls and
+    wind are evaluated at every integrator stage instead.
+    """
+
+    def wrench(self, t: float, H_IB: np.ndarray, T_B: np.ndarray) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Environment:
+    """What acts on the vehicle besides its rotors and gravity."""
+
+    wall: Wall | None = None
+    wind: Wind | None = None
+    external: object | None = None
+
+    def params(self) -> np.ndarray:
+        """Packed parameter vector read by the kernel, (E_SIZE,)."""
+        e = np.zeros(E_SIZE)
+        if self.wall is not None:
+            w = self.wall
+            e[E_WALL] = 1.0
+            e[E_WP : E_WP + 3] = w.point
+            e[E_WN : E_WN + 3] = w.normal
+            e[E_WK] = w.stiffness
+            e[E_WC] = w.damping
+            e[E_WMU] = w.friction
+            e[E_WEPS] = w.friction_eps
+        if self.wind is not None:
+            e[E_DLIN] = self.wind.drag_linear
+            e[E_DQUAD] = self.wind.drag_quadratic
+        return e
+
+
+class GustState:
+    """Seeded gust generator for N vehicles, advanced once per controller tick."""
+
+    def __init__(self, wind: Wind | None, n: int, dt: float, rng: np.random.Generator):
+        self.wind = wind
+        self.rng = rng
+        self.u = np.zeros((n, 3))
+        if wind is not None and wind.gust_std > 0:
+            self.u = wind.gust_std * rng.standard_normal((n, 3))
+            self.a = float(np.exp(-dt / wind.correlation_time))
+
+    def velocity(self) -> np.ndarray:
+        """Current wind velocity in Ψ_I, (N, 3)."""
+        if self.wind is None:
+            return self.u
+        return np.asarray(self.wind.mean) + self.u
+
+    def advance(self):
+        w = self.wind
+        if w is not None and w.gust_std > 0:
+            n = self.rng.standard_normal(self.u.shape)
+            self.u = self.a * self.u + w.gust_std * np.sqrt(1.0 - self.a**2) * n
+
+
+class SensorState:
+    """The wall sensor's reading: F_n + bias + noise, optionally low-passed."""
+
+    def __init__(self, sensor: ForceSensor | None, n: int, dt: float, rng: np.random.Generator):
+        self.sensor = sensor or ForceSensor(noise_std=0.0)
+        self.rng = rng
+        self.y = None
+        fc = self.sensor.cutoff_hz
+        self.alpha = 1.0 if fc <= 0 else 1.0 - float(np.exp(-2 * np.pi * fc * dt))
+
+    def read(self, force_normal: np.ndarray) -> np.ndarray:
+        s = self.sensor
+        z = force_normal + s.bias
+        if s.noise_std > 0:
+            z = z + s.noise_std * self.rng.standard_normal(force_normal.shape)
+        self.y = z if self.y is None else self.y + self.alpha * (z - self.y)
+        return self.y

@@ -1,0 +1,383 @@
+"""Scenario files: a whole experiment as a validated TOML document.
+
+A scenario names the vehicle, the controller and its gains, the environment,
+sensing and timing, the set-points over time, the duration and the seed.  The
+schema (pydantic) documents every field with its unit, fills defaults, and
+rejects unknown keys with a suggestion.  Built-in scenarios ship as TOML files
+in ``phuav/scenarios/``; ``phuav show NAME`` prints one for copying.
+"""
+
+from __future__ import annotations
+
+import difflib
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+__all__ = [
+    "Scenario",
+    "ScenarioError",
+    "load_scenario",
+    "builtin_names",
+    "builtin_text",
+    "build",
+]
+
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+class ScenarioError(ValueError):
+    """A scenario file or override is invalid; the message says how to fix it."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=False, validate_assignment=True)
+
+
+class VehicleCfg(_Model):
+    """The vehicle (MODEL.md §2); defaults are the paper's betaX."""
+
+    preset: Literal["betax"] = Field("betax", description="vehicle family")
+    mass: float = Field(1.73, gt=0, description="kg")
+    J: list[float] = Field(
+        [0.05097, 0.05027, 0.09434], description="kg m^2: diagonal (3) or row-major 3x3 (9)"
+    )
+    L: float = Field(0.34, gt=0, description="m, arm length")
+    alpha_deg: float = Field(47.0, gt=0, lt=90, description="deg, cant angle α*")
+    drag_ratio: float = Field(0.0135, ge=0, description="m, drag-to-thrust ratio γ")
+    k_f: float = Field(2.031e-5, gt=0, description="N/(rad/s)^2, thrust constant")
+    omega_max: float = Field(920.0, gt=0, description="rad/s, top rotor speed")
+    thrust_min: float | None = Field(
+        None, ge=0, description="N, idle thrust (default: phuav.limits)"
+    )
+    tau_m: float = Field(0.0182, ge=0, description="s, motor time constant")
+    ee_control_point: float = Field(0.5, description="m, end-effector tip along body +x")
+
+    @field_validator("J")
+    @classmethod
+    def _j(cls, v):
+        if len(v) not in (3, 9):
+            raise ValueError("J must have 3 (diagonal) or 9 (row-major 3x3) entries, in kg m^2")
+        return v
+
+
+class ControllerCfg(_Model):
+    """EB-PBC gains (Section VII: the paper's values are the defaults)."""
+
+    type: Literal["ebpbc"] = Field("ebpbc", description="controller")
+    K_t: list[float] = Field([12.0, 12.0, 12.0], description="N/m: diagonal (3) or 3x3 (9)")
+    K_o: list[float] = Field([0.8, 0.8, 0.5], description="N m/rad: diagonal (3) or 3x3 (9)")
+    K_d: list[float] = Field(
+        [3.6, 3.5, 2.1, 7.0, 7.0, 7.0],
+        description="diagonal (6) or 6x6 (36): N m s/rad first, then N s/m",
+    )
+    mass: float | None = Field(
+        None, gt=0, description="kg, for gravity compensation (default: vehicle's)"
+    )
+    center_of_stiffness: Literal["body", "tip"] = Field(
+        "body", description="'body' for motion control, 'tip' for interaction (Ψ_CS = Ψ_E)"
+    )
+
+
+class InitialCfg(_Model):
+    position: Vec3 = Field([0.0, 0.0, 0.0], description="m, CoM in Ψ_I")
+    rpy_deg: Vec3 = Field([0.0, 0.0, 0.0], description="deg, ZYX roll, pitch, yaw")
+    twist: list[float] = Field(
+        [0.0] * 6, min_length=6, max_length=6, description="body twist (ω rad/s, v m/s)"
+    )
+
+
+class KeyframeCfg(_Model):
+    t: float = Field(ge=0, description="s")
+    position: Vec3 = Field(description="m, desired position of Ψ_CS")
+    rpy_deg: Vec3 = Field([0.0, 0.0, 0.0], description="deg, desired ZYX angles")
+
+
+class ReferenceCfg(_Model):
+    interpolation: Literal["linear", "step"] = "linear"
+    keyframes: list[KeyframeCfg] = Field(
+        default_factory=lambda: [KeyframeCfg(t=0.0, position=[0.0, 0.0, 0.0])]
+    )
+
+
+class SensorCfg(_Model):
+    noise_std: float = Field(0.02, ge=0, description="N")
+    bias: float = Field(0.0, description="N")
+    cutoff_hz: float = Field(0.0, ge=0, description="Hz, 0 = unfiltered")
+
+
+class WallCfg(_Model):
+    point: Vec3 = Field([1.0, 0.0, 0.0], description="m, a point of the wall plane")
+    normal: Vec3 = Field([-1.0, 0.0, 0.0], description="unit normal, out of the wall")
+    stiffness: float = Field(1.0e4, gt=0, description="N/m")
+    damping: float = Field(100.0, ge=0, description="N s/m")
+    friction: float = Field(0.3, ge=0, description="Coulomb coefficient")
+    friction_eps: float = Field(1.0e-2, gt=0, description="m/s, friction regularisation")
+    sensor: SensorCfg = Field(default_factory=SensorCfg)
+
+
+class WindCfg(_Model):
+    mean: Vec3 = Field([0.0, 0.0, 0.0], description="m/s, in Ψ_I")
+    gust_std: float = Field(0.0, ge=0, description="m/s per axis")
+    correlation_time: float = Field(2.0, gt=0, description="s")
+    drag_linear: float = Field(0.0, ge=0, description="N s/m")
+    drag_quadratic: float = Field(0.06, ge=0, description="N s^2/m^2")
+
+
+class EnvironmentCfg(_Model):
+    wall: WallCfg | None = None
+    wind: WindCfg | None = None
+
+
+class SensingCfg(_Model):
+    position_noise: float = Field(0.0, ge=0, description="m")
+    attitude_noise: float = Field(0.0, ge=0, description="rad")
+    gyro_noise: float = Field(0.0, ge=0, description="rad/s")
+    velocity_noise: float = Field(0.0, ge=0, description="m/s")
+    latency: float = Field(0.0, ge=0, description="s")
+
+
+class TimingCfg(_Model):
+    physics_dt: float = Field(1.0e-3, gt=0, description="s")
+    control_rate: float = Field(100.0, gt=0, description="Hz")
+
+
+class PaperCfg(_Model):
+    """What the paper reports for this experiment, for the run's printout."""
+
+    notes: str = ""
+
+
+class Scenario(_Model):
+    """A complete, validated experiment."""
+
+    name: str = "custom"
+    description: str = ""
+    duration: float = Field(20.0, gt=0, description="s")
+    seed: int = Field(0, ge=0)
+    ideal: bool = Field(False, description="continuous control law, no motor lag, no limits")
+    vehicle: VehicleCfg = Field(default_factory=VehicleCfg)
+    controller: ControllerCfg = Field(default_factory=ControllerCfg)
+    initial: InitialCfg = Field(default_factory=InitialCfg)
+    reference: ReferenceCfg = Field(default_factory=ReferenceCfg)
+    environment: EnvironmentCfg = Field(default_factory=EnvironmentCfg)
+    sensing: SensingCfg = Field(default_factory=SensingCfg)
+    timing: TimingCfg = Field(default_factory=TimingCfg)
+    paper: PaperCfg = Field(default_factory=PaperCfg)
+
+
+# ------------------------------------------------------------------ loading
+def _fields_of(model: type[BaseModel], path: tuple) -> list[str]:
+    m = model
+    for key in path:
+        f = m.model_fields.get(str(key))
+        if f is None:
+            return []
+        ann = f.annotation
+        sub = _submodel(ann)
+        if sub is None:
+            return []
+        m = sub
+    return list(m.model_fields)
+
+
+def _submodel(ann):
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return ann
+    for a in getattr(ann, "__args__", ()) or ():
+        if isinstance(a, type) and issubclass(a, BaseModel):
+            return a
+    return None
+
+
+def _explain(err: ValidationError, source: str) -> ScenarioError:
+    lines = []
+    for e in err.errors():
+        loc = tuple(x for x in e["loc"] if not isinstance(x, int) or True)
+        where = ".".join(str(x) for x in loc)
+        if e["type"] == "extra_forbidden":
+            key = str(loc[-1])
+            parent = tuple(x for x in loc[:-1] if not isinstance(x, int))
+            cands = difflib.get_close_matches(key, _fields_of(Scenario, parent), n=1, cutoff=0.5)
+            hint = f"; did you mean '{cands[0]}'?" if cands else ""
+            scope = ".".join(map(str, parent)) or "the top level"
+            lines.append(f"unknown key '{key}' in {scope}{hint}")
+        else:
+            lines.append(f"{where}: {e['msg']} (got {e.get('input')!r})")
+    return ScenarioError(f"{source}: " + "; ".join(lines))
+
+
+def builtin_names() -> list[str]:
+    """Names of the scenarios that ship with phuav."""
+    d = resources.files("phuav") / "scenarios"
+    return sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".toml"))
+
+
+def builtin_text(name: str) -> str:
+    """The TOML text of a built-in scenario."""
+    p = resources.files("phuav") / "scenarios" / f"{name}.toml"
+    if not p.is_file():
+        cands = difflib.get_close_matches(name, builtin_names(), n=1)
+        hint = f"; did you mean '{cands[0]}'?" if cands else ""
+        raise ScenarioError(
+            f"no built-in scenario '{name}'{hint} "
+            "(phuav list shows them; or give a path to a .toml file)"
+        )
+    return p.read_text()
+
+
+def _parse_value(text: str):
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _set(d: dict, dotted: str, value):
+    keys = dotted.split(".")
+    cur = d
+    for k in keys[:-1]:
+        nxt = cur.get(k)
+        if nxt is None:
+            nxt = {}
+            cur[k] = nxt
+        if not isinstance(nxt, dict):
+            raise ScenarioError(f"override {dotted}: '{k}' is not a table")
+        cur = nxt
+    cur[keys[-1]] = value
+
+
+def load_scenario(name_or_path: str | Path, overrides=None, **kw) -> Scenario:
+    """Load a built-in scenario by name or a TOML file by path, with overrides.
+
+    ``overrides`` is a mapping or a list of ``"a.b=value"`` strings (values in
+    TOML syntax, e.g. ``controller.K_t=[20,20,20]``); keyword arguments use
+    ``__`` for dots (``controller__K_t=[20, 20, 20]``).
+    """
+    src = str(name_or_path)
+    p = Path(src)
+    if src.endswith(".toml") or p.exists():
+        if not p.is_file():
+            raise ScenarioError(f"scenario file not found: {src}")
+        text = p.read_text()
+    else:
+        text = builtin_text(src)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{src}: not valid TOML: {e}") from None
+    items = []
+    if isinstance(overrides, dict):
+        items += list(overrides.items())
+    elif overrides:
+        for o in overrides:
+            if "=" not in o:
+                raise ScenarioError(f"override '{o}' must look like field.path=value")
+            k, v = o.split("=", 1)
+            items.append((k.strip(), _parse_value(v.strip())))
+    items += [(k.replace("__", "."), v) for k, v in kw.items()]
+    for k, v in items:
+        _set(data, k, v)
+    try:
+        sc = Scenario.model_validate(data)
+    except ValidationError as e:
+        raise _explain(e, src) from None
+    _check_gains(sc, src)
+    return sc
+
+
+def _matrix(vals, n, name):
+    a = np.asarray(vals, dtype=np.float64)
+    if a.size == n:
+        return np.diag(a)
+    if a.size == n * n:
+        return a.reshape(n, n)
+    raise ScenarioError(f"{name} must have {n} (diagonal) or {n * n} entries; got {a.size}")
+
+
+def _check_gains(sc: Scenario, src: str):
+    from .controller import EBPBC, AssumptionWarning  # noqa: F401
+
+    c = sc.controller
+    try:
+        for name, vals, n in (("K_t", c.K_t, 3), ("K_o", c.K_o, 3), ("K_d", c.K_d, 6)):
+            M = _matrix(vals, n, f"controller.{name}")
+            if not np.allclose(M, M.T, atol=1e-12):
+                raise ScenarioError(f"controller.{name} must be symmetric")
+            ev, evec = np.linalg.eigh(0.5 * (M + M.T))
+            if ev[0] <= 0:
+                raise ScenarioError(
+                    f"controller.{name} must be positive definite; its eigenvalue {ev[0]:.4g} "
+                    f"along axis {np.round(evec[:, 0], 3).tolist()} is not"
+                )
+    except ScenarioError as e:
+        raise ScenarioError(f"{src}: {e}") from None
+
+
+# ------------------------------------------------------------------ building
+def build(sc: Scenario):
+    """Turn a scenario into (Simulator, H0, T0) ready to run."""
+    from . import se3
+    from .controller import EBPBC
+    from .environment import Environment, ForceSensor, Wall, Wind
+    from .reference import Schedule
+    from .sensing import Sensing, Timing
+    from .simulator import Simulator
+    from .vehicle import Hexarotor
+
+    v = sc.vehicle
+    J = _matrix(v.J, 3, "vehicle.J")
+    veh = Hexarotor.betax(
+        mass=v.mass,
+        J=J,
+        L=v.L,
+        alpha_deg=v.alpha_deg,
+        drag_ratio=v.drag_ratio,
+        k_f=v.k_f,
+        omega_max=v.omega_max,
+        thrust_min=v.thrust_min,
+        tau_m=v.tau_m,
+        ee_control_point=v.ee_control_point,
+    )
+    c = sc.controller
+    H_B_CS = veh.H_B_CS_tip if c.center_of_stiffness == "tip" else np.eye(4)
+    ctrl = EBPBC(
+        K_t=_matrix(c.K_t, 3, "K_t"),
+        K_o=_matrix(c.K_o, 3, "K_o"),
+        K_d=_matrix(c.K_d, 6, "K_d"),
+        mass=c.mass if c.mass is not None else veh.mass,
+        H_B_CS=H_B_CS,
+    )
+    e = sc.environment
+    wall = None
+    if e.wall is not None:
+        w = e.wall
+        wall = Wall(
+            point=tuple(w.point),
+            normal=tuple(w.normal),
+            stiffness=w.stiffness,
+            damping=w.damping,
+            friction=w.friction,
+            friction_eps=w.friction_eps,
+            sensor=ForceSensor(**w.sensor.model_dump()),
+        )
+    wind = Wind(**{**e.wind.model_dump(), "mean": tuple(e.wind.mean)}) if e.wind else None
+    env = Environment(wall=wall, wind=wind)
+    ref = Schedule([k.model_dump() for k in sc.reference.keyframes], sc.reference.interpolation)
+    sim = Simulator(
+        veh,
+        ctrl,
+        reference=ref,
+        environment=env,
+        timing=Timing(**sc.timing.model_dump()),
+        sensing=Sensing(**sc.sensing.model_dump()),
+        ideal=sc.ideal,
+        seed=sc.seed,
+    )
+    H0 = se3.make_pose(se3.rpy_to_R(*np.radians(sc.initial.rpy_deg)), np.array(sc.initial.position))
+    T0 = np.array(sc.initial.twist)
+    return sim, H0, T0

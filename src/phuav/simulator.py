@@ -1,0 +1,348 @@
+"""The closed-loop simulator: vehicle, controller, environment, sensing, timing.
+
+A run alternates, at the controller rate (default 100 Hz, zero-order hold):
+
+1. the estimator turns the true state into what the controller sees
+   (:mod:`phuav.sensing`);
+2. the controller returns the desired body wrench W_des (any object with
+   ``wrench(H_IB, T_B, H_ID) -> (N, 6)``, the controller protocol);
+3. the allocation clips ``λ = M⁺ W_des`` to the thrust limits and reports
+   ΔW_c (Remark 3); rotor speed commands ``√(λ/k_f)`` are held;
+4. the compiled kernel advances the physics by whole RKMK4 steps (default
+   1 ms) with motor lag, the wall and the wind at every stage.
+
+With ``ideal=True`` the EB-PBC law is evaluated inside the kernel at every
+integrator stage on the true state: no hold, no motor lag, no limits.
+
+Energy bookkeeping (J), checked by the tests: for an EB-PBC controller ::
+
+    H_cl + V_wall + E_damp + E_contact − E_wind − E_mismatch − E_ext − E_ref = const
+
+with ``H_cl = ½ Pᵀ I⁻¹ P + H_p + (m − m̂) g z`` (the last term is zero unless
+the controller's mass m̂ differs from the vehicle's), ``E_ref`` the energy
+injected by moving the set-point (H_p jumps at the ticks where Ψ_D moves), and
+the others the kernel's integrals (:mod:`phuav._kernel`).  For any controller
+the physical balance ``H − E_act − E_wind − E_ext + E_wall_work = const``
+holds too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _kernel as K
+from . import se3
+from .controller import C_M, C_SIZE, EBPBC, _g_wrench
+from .controller import _g_potential as _g_Hp
+from .environment import Environment, GustState, SensorState
+from .results import Result
+from .sensing import Estimator, Sensing, Timing
+from .vehicle import Multirotor, allocate
+
+__all__ = ["Simulator", "simulate_closed_loop"]
+
+Reference = Callable[[float], np.ndarray]
+
+
+def _stack_vehicles(vehicles: Sequence[Multirotor]):
+    n = {v.n_rotors for v in vehicles}
+    if len(n) != 1:
+        raise ValueError(
+            f"all vehicles of a batch must have the same number of rotors; got {sorted(n)}"
+        )
+    N = len(vehicles)
+    nr = n.pop()
+    veh = np.zeros((N, K.V_SIZE))
+    rot = np.zeros((N, nr, K.R_SIZE))
+    for i, v in enumerate(vehicles):
+        veh[i, K.V_M] = v.mass
+        veh[i, K.V_JINV : K.V_JINV + 9] = np.linalg.inv(v.J).ravel()
+        veh[i, K.V_RE : K.V_RE + 3] = v.H_B_E[:3, 3]
+        rot[i, :, K.R_COL : K.R_COL + 6] = v.allocation_matrix.T
+        rot[i, :, K.R_KF] = v.k_f
+        rot[i, :, K.R_TAU] = v.tau_m
+    return veh, rot
+
+
+@dataclass
+class Simulator:
+    """Closed-loop simulation of one or N vehicles stepped in one call.
+
+    Parameters
+    ----------
+    vehicle : a :class:`Multirotor`, or a sequence of them (a batch; same rotor count).
+    controller : :class:`EBPBC`, a sequence of them (one per vehicle), or any
+        object with ``wrench(H_IB, T_B, H_ID) -> (N, 6)``.
+    reference : the desired pose H^I_D, a (4, 4) array or a function of time
+        returning (4, 4) or (N, 4, 4).
+    environment : wall, wind and user wrench (:class:`Environment`).
+    timing, sensing : see :mod:`phuav.sensing`.
+    ideal : evaluate the EB-PBC law continuously with perfect actuation.
+    n : batch size when a single vehicle and controller are given.
+    seed : seeds every random stream (gusts, sensor noise).
+    """
+
+    vehicle: Multirotor | Sequence[Multirotor]
+    controller: object
+    reference: Reference | np.ndarray = field(default_factory=lambda: np.eye(4))
+    environment: Environment = field(default_factory=Environment)
+    timing: Timing = field(default_factory=Timing)
+    sensing: Sensing = field(default_factory=Sensing)
+    ideal: bool = False
+    n: int | None = None
+    seed: int = 0
+    parallel: bool | None = None
+
+    def __post_init__(self):
+        vs = [self.vehicle] if isinstance(self.vehicle, Multirotor) else list(self.vehicle)
+        cs = self.controller if isinstance(self.controller, (list, tuple)) else None
+        N = max(len(vs), len(cs) if cs else 1, self.n or 1)
+        if len(vs) == 1:
+            vs = vs * N
+        if len(vs) != N:
+            raise ValueError(f"got {len(vs)} vehicles for a batch of {N}")
+        self.vehicles = vs
+        self.N = N
+        if cs is not None:
+            if len(cs) == 1:
+                cs = list(cs) * N
+            if len(cs) != N or not all(isinstance(c, EBPBC) for c in cs):
+                raise ValueError("a controller list must hold one EBPBC per vehicle")
+            self._pbc = list(cs)
+        elif isinstance(self.controller, EBPBC):
+            self._pbc = [self.controller] * N
+        else:
+            if not callable(getattr(self.controller, "wrench", None)):
+                raise TypeError(
+                    "controller must be an EBPBC or have a method wrench(H_IB, T_B, H_ID) -> (N, 6)"
+                )
+            self._pbc = None
+        if self.ideal and self._pbc is None:
+            raise ValueError(
+                "ideal=True evaluates the EB-PBC law inside the compiled integrator; it needs an "
+                "EBPBC controller (other controllers run with the zero-order hold)"
+            )
+        if not isinstance(self.environment, Environment):
+            raise TypeError("environment must be a phuav.Environment")
+
+    # ---------------------------------------------------------- helpers
+    def _reference(self, t: float) -> np.ndarray:
+        r = self.reference(t) if callable(self.reference) else self.reference
+        r = np.asarray(r, dtype=np.float64)
+        return np.broadcast_to(r, (self.N, 4, 4))
+
+    def run(
+        self,
+        duration: float,
+        *,
+        H0=None,
+        T0=None,
+        progress: Callable[[float], None] | None = None,
+        log_every: int = 1,
+    ) -> Result:
+        """Simulate ``duration`` seconds from pose H0 (N or 1, 4, 4) and twist T0.
+
+        Returns a :class:`Result`; a run whose state diverges stops at once
+        with the reason and keeps what it logged.
+        """
+        if not (np.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be a positive number of seconds; got {duration}")
+        N = self.N
+        tm = self.timing
+        dt_c = tm.control_dt
+        n_ticks = int(round(duration / dt_c))
+        H = np.array(
+            np.broadcast_to(se3.check_pose(np.eye(4) if H0 is None else H0, "H0"), (N, 4, 4))
+        )
+        T0 = np.zeros(6) if T0 is None else np.asarray(T0, dtype=np.float64)
+        if T0.shape[-1:] != (6,) or not np.all(np.isfinite(T0)):
+            raise ValueError(f"T0 must be finite with shape (..., 6); got shape {T0.shape}")
+        T0 = np.array(np.broadcast_to(T0, (N, 6)))
+        veh, rot = _stack_vehicles(self.vehicles)
+        g = self._pbc[0].g if self._pbc else 9.81
+        veh[:, K.V_G] = g
+        I6 = np.stack([v.inertia for v in self.vehicles])
+        P = np.einsum("nij,nj->ni", I6, T0)
+        M = np.stack([v.allocation_matrix for v in self.vehicles])
+        Mp = np.stack([v.allocation_pinv for v in self.vehicles])
+        lo = np.stack([v.thrust_min for v in self.vehicles])
+        hi = np.stack([v.thrust_max for v in self.vehicles])
+        kf = rot[:, :, K.R_KF]
+        om_idle = np.stack([v.omega_idle for v in self.vehicles])
+        om_max = np.stack([v.omega_max for v in self.vehicles])
+        pwm = self.vehicles[0].pwm
+        has_ctrl = self._pbc is not None
+        ctrl = np.stack([c.params for c in self._pbc]) if has_ctrl else np.zeros((N, C_SIZE))
+        m_hat = ctrl[:, C_M] if has_ctrl else None
+        env = np.broadcast_to(self.environment.params(), (N, K.E_SIZE)).copy()
+        rng = np.random.default_rng(self.seed)
+        rng_wind, rng_sense, rng_force = rng.spawn(3)
+        gust = GustState(self.environment.wind, N, dt_c, rng_wind)
+        wall = self.environment.wall
+        fsensor = SensorState(wall.sensor if wall else None, N, dt_c, rng_force)
+        est = Estimator(self.sensing, dt_c, rng_sense)
+        ext = self.environment.external
+        acc = np.zeros((N, K.ACC_SIZE))
+        held = np.zeros((N, K.HELD_SIZE))
+        status = np.zeros(N, dtype=np.int64)
+        contact = np.zeros((N, 4))
+        wr = np.zeros((N, rot.shape[1]))
+        parallel = self.parallel if self.parallel is not None else N >= 64
+        advance = K.advance_parallel if parallel else K.advance_serial
+        E_ref = np.zeros(N)
+        HID_prev = None
+        log = _Log()
+        fail_t = np.full(N, np.nan)
+        t = 0.0
+        for k in range(n_ticks + 1):
+            t = k * dt_c
+            T = np.einsum("nij,nj->ni", np.linalg.inv(I6), P)
+            HID = np.array(self._reference(t))
+            if HID_prev is not None and has_ctrl and not np.array_equal(HID, HID_prev):
+                E_ref += _g_Hp(ctrl, H, HID) - _g_Hp(ctrl, H, HID_prev)
+            HID_prev = HID
+            Hm, Tm = est.measure(H, T)
+            if has_ctrl:
+                W_des = _g_wrench(ctrl, Hm, Tm, HID)
+            else:
+                W_des = np.asarray(self.controller.wrench(Hm, Tm, HID), dtype=np.float64)
+                if W_des.shape != (N, 6):
+                    W_des = np.broadcast_to(W_des, (N, 6))
+            if self.ideal:
+                W_des = _g_wrench(ctrl, H, T, HID)
+                lam_u = np.einsum("nij,nj->ni", Mp, W_des)
+                lam_cmd = lam_u
+                dW = np.zeros((N, 6))
+                sat_lo = lam_u < lo
+                sat_hi = lam_u > hi
+            else:
+                a = allocate(M, Mp, lo, hi, W_des)
+                lam_cmd, dW, sat_lo, sat_hi = (
+                    a.thrust,
+                    a.delta_wrench,
+                    a.saturated_low,
+                    a.saturated_high,
+                )
+            w_cmd = np.sqrt(np.maximum(lam_cmd, 0.0) / kf)
+            if k == 0:
+                wr[:] = w_cmd  # motors start at their first command (spun up, armed)
+                advance(
+                    H,
+                    P,
+                    wr,
+                    acc,
+                    veh,
+                    rot,
+                    ctrl,
+                    HID,
+                    env,
+                    held,
+                    w_cmd,
+                    tm.physics_dt,
+                    0,
+                    self.ideal,
+                    has_ctrl,
+                    status,
+                    contact,
+                )
+            lam_act = lam_u if self.ideal else kf * wr * wr
+            pwm_cmd = pwm.percent(w_cmd, om_idle, om_max)
+            held[:, :3] = gust.velocity()
+            if ext is not None:
+                held[:, 3:] = np.broadcast_to(ext.wrench(t, H, T), (N, 6))
+            f_meas = fsensor.read(contact[:, 0])
+            if k % log_every == 0 or k == n_ticks:
+                log.append(
+                    t=t,
+                    H=H,
+                    T=T,
+                    HID=HID,
+                    P=P,
+                    lam=lam_act,
+                    lam_cmd=lam_cmd,
+                    pwm=pwm_cmd,
+                    W_des=W_des,
+                    dW=dW,
+                    W_act=np.einsum("nij,nj->ni", M, lam_act),
+                    acc=acc,
+                    E_ref=E_ref,
+                    contact=contact,
+                    f_meas=f_meas,
+                    sat_lo=sat_lo,
+                    sat_hi=sat_hi,
+                )
+            if k == n_ticks or not np.any(status == K.ST_OK):
+                break
+            st_before = status.copy()
+            advance(
+                H,
+                P,
+                wr,
+                acc,
+                veh,
+                rot,
+                ctrl,
+                HID,
+                env,
+                held,
+                w_cmd,
+                tm.physics_dt,
+                tm.substeps,
+                self.ideal,
+                has_ctrl,
+                status,
+                contact,
+            )
+            newly = (status != K.ST_OK) & (st_before == K.ST_OK)
+            fail_t[newly] = t + dt_c
+            gust.advance()
+            if progress is not None:
+                progress(t + dt_c)
+        series = log.finish()
+        pot = None
+        if has_ctrl:
+            pot = _g_Hp(ctrl[None], series["H"], series["HID"])
+        return Result.from_series(
+            series,
+            status=status,
+            fail_time=fail_t,
+            vehicles=self.vehicles,
+            controllers=self._pbc,
+            wall=wall,
+            potential=pot,
+            m_hat=m_hat,
+            g=g,
+            meta={
+                "ideal": self.ideal,
+                "timing": {"physics_dt": tm.physics_dt, "control_rate": tm.control_rate},
+                "seed": self.seed,
+                "N": N,
+                "duration": duration,
+            },
+        )
+
+
+class _Log:
+    """Time-major log: each field stacks to (K, N, ...)."""
+
+    def __init__(self):
+        self.rows: dict[str, list] = {}
+        self.t: list[float] = []
+
+    def append(self, t, **arrays):
+        self.t.append(t)
+        for k, v in arrays.items():
+            self.rows.setdefault(k, []).append(np.array(v, copy=True))
+
+    def finish(self) -> dict:
+        out = {k: np.stack(v) for k, v in self.rows.items()}
+        out["t"] = np.asarray(self.t)
+        return out
+
+
+def simulate_closed_loop(*args, duration: float, H0=None, T0=None, **kwargs) -> Result:
+    """Shorthand: ``Simulator(*args, **kwargs).run(duration, H0=H0, T0=T0)``."""
+    return Simulator(*args, **kwargs).run(duration, H0=H0, T0=T0)

@@ -1,0 +1,387 @@
+"""Fully-actuated multirotors built from a list of rotors (Section III of [R19]).
+
+A rotor k sits at ``ξ_k`` in the body frame Ψ_B, thrusts ``λ_k ≥ 0`` along the
+unit axis ``u_k`` and produces a drag torque ``γ σ_k λ_k`` along ``u_k``.  The
+body control wrench is (12)::
+
+    W^B_c = (τ, f) = M λ,   column k of M = (ξ_k × u_k + γ σ_k u_k ; u_k).
+
+``Hexarotor.betax()`` is the paper's fixed-tilt planar hexarotor with the
+parameters of MODEL.md §2.
+
+Actuation (as on the real vehicle): the desired wrench is allocated by
+``λ = M⁺ W`` (``M⁻¹`` for six rotors) and clipped to ``[thrust_min,
+thrust_max]``; the rotors follow their commanded speed ``ω_cmd = √(λ/k_f)``
+with a first-order lag; the thrust is ``k_f ω²``.  An armed motor never stops:
+at PWM_MIN it idles, so ``thrust_min`` is an idle thrust, not zero.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from . import se3
+
+__all__ = ["Rotor", "Multirotor", "Hexarotor", "LinearSpeedPWM", "Allocation", "BETAX", "allocate"]
+
+
+def _finite(name: str, value) -> np.ndarray:
+    a = np.asarray(value, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or Inf: {value!r}")
+    return a
+
+
+def _positive(name: str, value: float, unit: str) -> float:
+    v = float(_finite(name, value))
+    if not v > 0.0:
+        raise ValueError(f"{name} must be > 0 {unit}; got {v}")
+    return v
+
+
+@dataclass(frozen=True)
+class Rotor:
+    """One rotor: geometry in Ψ_B and its motor.
+
+    Parameters
+    ----------
+    position : (3,) m, the rotor's centre ξ_k in Ψ_B.
+    axis : (3,) unit thrust direction u_k in Ψ_B (normalised here).
+    spin : ±1, σ_k, the propeller's direction of rotation.
+    drag_ratio : m, γ, drag torque per unit thrust.
+    k_f : N/(rad/s)², thrust constant, λ = k_f ω².
+    omega_max : rad/s, top rotor speed (sets thrust_max = k_f ω_max²).
+    thrust_min : N, idle thrust of an armed motor (lower thrust limit).
+    tau_m : s, first-order motor time constant (0 means instantaneous).
+    """
+
+    position: tuple[float, float, float]
+    axis: tuple[float, float, float]
+    spin: int
+    drag_ratio: float = 0.0135
+    k_f: float = 2.031e-5
+    omega_max: float = 920.0
+    thrust_min: float = 0.0
+    tau_m: float = 0.0182
+
+    def __post_init__(self):
+        pos = _finite("rotor position", self.position)
+        ax = _finite("rotor axis", self.axis)
+        if pos.shape != (3,) or ax.shape != (3,):
+            raise ValueError("rotor position and axis must each have 3 components")
+        n = np.linalg.norm(ax)
+        if n < 1e-9:
+            raise ValueError("rotor axis must be non-zero")
+        object.__setattr__(self, "position", tuple(pos.tolist()))
+        object.__setattr__(self, "axis", tuple((ax / n).tolist()))
+        if self.spin not in (-1, 1):
+            raise ValueError(f"rotor spin must be +1 or -1; got {self.spin}")
+        _finite("drag_ratio", self.drag_ratio)
+        _positive("k_f", self.k_f, "N/(rad/s)^2")
+        _positive("omega_max", self.omega_max, "rad/s")
+        tmin = float(_finite("thrust_min", self.thrust_min))
+        if tmin < 0.0:
+            raise ValueError(f"thrust_min must be >= 0 N (rotors are unidirectional); got {tmin}")
+        if tmin >= self.thrust_max:
+            raise ValueError(
+                f"thrust_min ({tmin} N) must be below thrust_max = k_f omega_max^2 "
+                f"= {self.thrust_max:.3f} N"
+            )
+        if float(self.tau_m) < 0.0:
+            raise ValueError(f"tau_m must be >= 0 s; got {self.tau_m}")
+
+    @property
+    def thrust_max(self) -> float:
+        """Largest thrust k_f ω_max² (N)."""
+        return self.k_f * self.omega_max**2
+
+    @property
+    def omega_idle(self) -> float:
+        """Idle speed √(thrust_min/k_f) (rad/s)."""
+        return math.sqrt(self.thrust_min / self.k_f)
+
+    def column(self) -> np.ndarray:
+        """Column of the allocation matrix (12): (ξ × u + γ σ u ; u)."""
+        xi = np.array(self.position)
+        u = np.array(self.axis)
+        return np.concatenate([np.cross(xi, u) + self.drag_ratio * self.spin * u, u])
+
+
+@dataclass(frozen=True)
+class LinearSpeedPWM:
+    """PWM % linear in rotor speed: 0 % at the idle speed, 100 % at ω_max.
+
+    MODEL.md §2: the real PWM→thrust curve is not published, so phuav assumes
+    ``PWM% = 100 (pwm − 1100)/(1900 − 1100)`` linear in rotor speed.  A rotor
+    whose commanded thrust is at or below its idle thrust is commanded 0 %, as
+    rotors 2 and 4 are in the paper's Fig. 5 and 7.  Replace it by any object
+    with the same ``percent`` and ``microseconds`` methods.
+    """
+
+    pwm_min_us: float = 1100.0
+    pwm_max_us: float = 1900.0
+
+    def percent(self, omega_cmd, omega_idle, omega_max) -> np.ndarray:
+        """Commanded PWM in % for commanded rotor speeds (rad/s), batched."""
+        p = 100.0 * (np.asarray(omega_cmd) - omega_idle) / (omega_max - omega_idle)
+        return np.clip(p, 0.0, 100.0)
+
+    def microseconds(self, percent) -> np.ndarray:
+        """PWM pulse width in µs for a PWM %."""
+        return self.pwm_min_us + np.asarray(percent) / 100.0 * (self.pwm_max_us - self.pwm_min_us)
+
+
+@dataclass(frozen=True)
+class Allocation:
+    """Result of allocating a desired wrench (batched over leading axes).
+
+    thrust : (..., n) N, clipped thrusts λ sent to the motors.
+    thrust_unclipped : (..., n) N, M⁺ W before clipping.
+    saturated_low, saturated_high : (..., n) bool, which rotors hit a limit.
+    wrench : (..., 6) achieved M λ; delta_wrench ΔW_c = M λ − W_desired (Remark 3).
+    """
+
+    thrust: np.ndarray
+    thrust_unclipped: np.ndarray
+    saturated_low: np.ndarray
+    saturated_high: np.ndarray
+    wrench: np.ndarray
+    delta_wrench: np.ndarray
+
+
+def allocate(M, M_pinv, thrust_min, thrust_max, W_desired) -> Allocation:
+    """λ = M⁺ W clipped to [thrust_min, thrust_max]; ΔW_c = M λ − W (Remark 3).
+
+    Batched over leading axes: M (..., 6, n), M_pinv (..., n, 6), limits
+    (..., n), W_desired (..., 6).
+    """
+    W = np.asarray(W_desired, dtype=np.float64)
+    if W.shape[-1:] != (6,):
+        raise ValueError(f"W_desired must have shape (..., 6); got {W.shape}")
+    lam_u = np.einsum("...ij,...j->...i", M_pinv, W)
+    lam = np.clip(lam_u, thrust_min, thrust_max)
+    Wa = np.einsum("...ij,...j->...i", M, lam)
+    return Allocation(lam, lam_u, lam_u <= thrust_min, lam_u >= thrust_max, Wa, Wa - W)
+
+
+@dataclass(frozen=True, eq=False)
+class Multirotor:
+    """A rigid multirotor: mass, inertia at the CoM, rotors and an end-effector.
+
+    Parameters
+    ----------
+    rotors : sequence of :class:`Rotor` (any number ≥ 6; M must have rank 6).
+    mass : kg.
+    J : (3, 3) kg·m², body inertia about the CoM in Ψ_B (symmetric PD).
+    H_B_E : (4, 4) pose of the end-effector tip frame Ψ_E in Ψ_B.
+    pwm : the PWM map (default :class:`LinearSpeedPWM`).
+    name : label used in logs and plots.
+    """
+
+    rotors: tuple[Rotor, ...]
+    mass: float
+    J: np.ndarray
+    H_B_E: np.ndarray = field(default_factory=lambda: np.eye(4))
+    pwm: LinearSpeedPWM = field(default_factory=LinearSpeedPWM)
+    name: str = "multirotor"
+
+    def __post_init__(self):
+        rotors = tuple(self.rotors)
+        if len(rotors) == 0 or not all(isinstance(r, Rotor) for r in rotors):
+            raise TypeError("rotors must be a non-empty sequence of phuav.Rotor")
+        object.__setattr__(self, "rotors", rotors)
+        object.__setattr__(self, "mass", _positive("mass", self.mass, "kg"))
+        J = np.array(_finite("J", self.J), dtype=np.float64)  # own copy: frozen below
+        if J.shape != (3, 3):
+            raise ValueError(f"J must be a 3x3 inertia matrix (kg m^2); got shape {J.shape}")
+        if np.max(np.abs(J - J.T)) > 1e-12 * max(1.0, np.max(np.abs(J))):
+            raise ValueError("J must be symmetric")
+        ev, evec = np.linalg.eigh(J)
+        if ev[0] <= 0.0:
+            raise ValueError(
+                f"J must be positive definite; its eigenvalue {ev[0]:.4g} along axis "
+                f"{np.round(evec[:, 0], 3).tolist()} is not"
+            )
+        J.setflags(write=False)
+        object.__setattr__(self, "J", J)
+        H = se3.check_pose(self.H_B_E, "H_B_E").copy()
+        H.setflags(write=False)
+        object.__setattr__(self, "H_B_E", H)
+        M = np.stack([r.column() for r in rotors], axis=1)
+        rank = np.linalg.matrix_rank(M, tol=1e-9 * max(1.0, np.abs(M).max()))
+        if rank < 6:
+            raise ValueError(
+                f"not fully actuated: rank {rank} (the allocation matrix M of (12) must "
+                f"have rank 6; tilt the rotors or change their spin directions)"
+            )
+        M.setflags(write=False)
+        object.__setattr__(self, "_M", M)
+        Mp = np.linalg.pinv(M)
+        Mp.setflags(write=False)
+        object.__setattr__(self, "_M_pinv", Mp)
+
+    # ---------------------------------------------------------- properties
+    @property
+    def n_rotors(self) -> int:
+        return len(self.rotors)
+
+    @property
+    def inertia(self) -> np.ndarray:
+        """Generalised inertia I = blockdiag(J, m I₃) in Ψ_B (13), (6, 6)."""
+        I6 = np.zeros((6, 6))
+        I6[:3, :3] = self.J
+        I6[3:, 3:] = self.mass * np.eye(3)
+        return I6
+
+    @property
+    def allocation_matrix(self) -> np.ndarray:
+        """M of (12), (6, n): rows (τ, f), one column per rotor."""
+        return self._M
+
+    @property
+    def allocation_pinv(self) -> np.ndarray:
+        """M⁺ (M⁻¹ for a hexarotor), (n, 6)."""
+        return self._M_pinv
+
+    @property
+    def thrust_min(self) -> np.ndarray:
+        """Per-rotor idle (lowest) thrust in N, (n,)."""
+        return np.array([r.thrust_min for r in self.rotors])
+
+    @property
+    def thrust_max(self) -> np.ndarray:
+        """Per-rotor largest thrust in N, (n,)."""
+        return np.array([r.thrust_max for r in self.rotors])
+
+    @property
+    def k_f(self) -> np.ndarray:
+        return np.array([r.k_f for r in self.rotors])
+
+    @property
+    def omega_max(self) -> np.ndarray:
+        return np.array([r.omega_max for r in self.rotors])
+
+    @property
+    def omega_idle(self) -> np.ndarray:
+        return np.array([r.omega_idle for r in self.rotors])
+
+    @property
+    def tau_m(self) -> np.ndarray:
+        return np.array([r.tau_m for r in self.rotors])
+
+    @property
+    def H_B_CS_tip(self) -> np.ndarray:
+        """Centre of stiffness at the tip for interaction control: Ψ_CS = Ψ_E
+        translated, with the orientation of Ψ_B (MODEL.md §1)."""
+        H = np.eye(4)
+        H[:3, 3] = self.H_B_E[:3, 3]
+        return H
+
+    # ---------------------------------------------------------- actuation
+    def allocate(self, W_desired) -> Allocation:
+        """Default allocation of the real vehicle: λ = M⁺ W clipped to the limits.
+
+        W_desired : (..., 6) body wrench (τ, f) in N·m, N.
+        """
+        return allocate(self._M, self._M_pinv, self.thrust_min, self.thrust_max, W_desired)
+
+    def wrench(self, thrust) -> np.ndarray:
+        """Body control wrench W^B_c = M λ (12), (..., 6)."""
+        return np.asarray(thrust, dtype=np.float64) @ self._M.T
+
+    def pwm_percent(self, thrust_cmd) -> np.ndarray:
+        """Commanded PWM % of commanded thrusts (N), batched (..., n)."""
+        lam = np.clip(np.asarray(thrust_cmd, dtype=np.float64), self.thrust_min, self.thrust_max)
+        om = np.sqrt(lam / self.k_f)
+        return self.pwm.percent(om, self.omega_idle, self.omega_max)
+
+    def with_params(self, **changes) -> Multirotor:
+        """A copy with some fields changed (e.g. ``mass=1.8``)."""
+        return replace(self, **changes)
+
+    def with_rotor_params(self, **changes) -> Multirotor:
+        """A copy with the same change applied to every rotor (e.g. ``thrust_min=0.3``)."""
+        return replace(self, rotors=tuple(replace(r, **changes) for r in self.rotors))
+
+
+#: Paper's vehicle, MODEL.md §2.
+BETAX = dict(
+    mass=1.73,
+    J=(0.05097, 0.05027, 0.09434),
+    L=0.34,
+    alpha_deg=47.0,
+    drag_ratio=0.0135,
+    k_f=2.031e-5,
+    omega_max=920.0,
+    tau_m=0.0182,
+    ee_control_point=0.5,
+)
+#: Length of the betaX's end-effector rod along body +x (m), for drawings.
+EE_LENGTH = 0.55
+
+
+class Hexarotor(Multirotor):
+    """Planar hexarotor with alternating fixed cant angles (Section III-A)."""
+
+    @classmethod
+    def planar(
+        cls,
+        *,
+        mass: float,
+        J,
+        L: float,
+        alpha_deg: float,
+        drag_ratio: float,
+        k_f: float,
+        omega_max: float,
+        thrust_min: float,
+        tau_m: float,
+        ee_control_point: float = 0.0,
+        name: str = "hexarotor",
+    ) -> Hexarotor:
+        """ξ_k = Rz(ψ_k)[L,0,0], u_k = Rz(ψ_k)Rx(α_k)ê₃, ψ_k = (k−1)π/3,
+        α_k = (−1)^{k+1} α*, σ_k = (−1)^k (Section III)."""
+        a = math.radians(alpha_deg)
+        rotors = []
+        for k in range(1, 7):
+            psi = (k - 1) * math.pi / 3.0
+            Rz = se3.rot_z(psi)
+            xi = Rz @ np.array([L, 0.0, 0.0])
+            u = Rz @ se3.rot_x((-1) ** (k + 1) * a) @ np.array([0.0, 0.0, 1.0])
+            rotors.append(
+                Rotor(
+                    position=tuple(xi),
+                    axis=tuple(u),
+                    spin=(-1) ** k,
+                    drag_ratio=drag_ratio,
+                    k_f=k_f,
+                    omega_max=omega_max,
+                    thrust_min=thrust_min,
+                    tau_m=tau_m,
+                )
+            )
+        J = np.asarray(J, dtype=np.float64)
+        if J.shape == (3,):
+            J = np.diag(J)
+        H_B_E = se3.make_pose(xi=np.array([ee_control_point, 0.0, 0.0]))
+        return cls(tuple(rotors), mass, J, H_B_E, name=name)
+
+    @classmethod
+    def betax(cls, *, thrust_min: float | None = None, **overrides) -> Hexarotor:
+        """The authors' betaX (MODEL.md §2); any parameter can be overridden.
+
+        ``thrust_min`` defaults to :data:`phuav.limits.DEFAULT_IDLE_THRUST`, the
+        idle thrust chosen from the paper's own limits (see that module).
+        """
+        from .limits import DEFAULT_IDLE_THRUST
+
+        p = dict(BETAX)
+        p.update(overrides)
+        return cls.planar(
+            thrust_min=DEFAULT_IDLE_THRUST if thrust_min is None else thrust_min,
+            name="betaX",
+            **p,
+        )

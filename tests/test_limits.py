@@ -1,0 +1,305 @@
+"""Static actuator limits (phuav.limits): Sections III and VII of the paper."""
+
+import math
+
+import numpy as np
+import pytest
+
+from phuav import limits as L
+from phuav import se3
+from phuav.vehicle import BETAX, Hexarotor
+
+G = 9.81
+TOL_LIMIT = 1e-6  # N: a binding rotor sits this close to its limit
+
+
+@pytest.fixture(scope="module")
+def betax():
+    return Hexarotor.betax()
+
+
+@pytest.fixture(scope="module")
+def betax0():
+    return Hexarotor.betax(thrust_min=0.0)
+
+
+def _required_wrench(v, roll, pitch, push):
+    """The brief's W, built independently from se3 and the tip pose."""
+    R = se3.rpy_to_R(roll, pitch, 0.3)  # yaw must not matter
+    f = v.mass * R.T @ np.array([0.0, 0.0, G]) + push * np.array([1.0, 0.0, 0.0])
+    xi_e = v.H_B_E[:3, 3]
+    tau = -np.cross(xi_e, -push * np.array([1.0, 0.0, 0.0]))
+    return np.concatenate([tau, f])
+
+
+# ------------------------------------------------------------------ hover thrusts
+@pytest.mark.parametrize("roll,pitch,push", [(0, 0, 0), (0.3, -0.2, 4.0), (-0.5, 0.4, -2.0)])
+def test_hover_thrusts_reproduce_required_wrench(betax, roll, pitch, push):
+    lam = L.hover_thrusts(betax, roll, pitch, push)
+    W = _required_wrench(betax, roll, pitch, push)
+    np.testing.assert_allclose(betax.allocation_matrix @ lam, W, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(L.hover_wrench(betax, roll, pitch, push), W, rtol=0, atol=1e-12)
+
+
+def test_hover_thrusts_tip_moment_from_H_B_E(betax):
+    # move the tip off the body x axis: the push now has a moment the rotors cancel
+    H = se3.make_pose(xi=np.array([0.5, 0.1, -0.05]))
+    v = betax.with_params(H_B_E=H)
+    lam = L.hover_thrusts(v, 0.1, 0.05, 3.0)
+    W = v.allocation_matrix @ lam
+    np.testing.assert_allclose(W, _required_wrench(v, 0.1, 0.05, 3.0), atol=1e-12)
+    assert np.linalg.norm(W[:3]) > 0.1
+
+
+def test_hover_thrusts_batched(betax):
+    roll = np.linspace(-0.4, 0.4, 5)
+    push = np.array([[0.0], [2.0], [5.0]])
+    lam = L.hover_thrusts(betax, roll, 0.1, push)
+    assert lam.shape == (3, 5, 6)
+    for i in range(3):
+        for j in range(5):
+            np.testing.assert_allclose(
+                lam[i, j], L.hover_thrusts(betax, roll[j], 0.1, push[i, 0]), atol=1e-13
+            )
+
+
+@pytest.mark.parametrize("alpha", [30.0, 47.0, 60.0])
+@pytest.mark.parametrize("idle", [0.0, 0.5])
+def test_level_hover_symmetric(alpha, idle):
+    v = Hexarotor.betax(alpha_deg=alpha, thrust_min=idle)
+    lam = L.hover_thrusts(v)
+    expected = BETAX["mass"] * G / (6.0 * math.cos(math.radians(alpha)))
+    np.testing.assert_allclose(lam, expected, rtol=1e-12)
+
+
+def test_pure_force_pairs_equal(betax):
+    """Rotors k and k+3 get equal thrust for any zero-torque wrench (the tie)."""
+    rng = np.random.default_rng(0)
+    f = rng.normal(size=(20, 3))
+    lam = np.concatenate([np.zeros((20, 3)), f], axis=1) @ betax.allocation_pinv.T
+    np.testing.assert_allclose(lam[:, :3], lam[:, 3:], atol=1e-12)
+
+
+# ------------------------------------------------------------------ hover angle
+def _check_limit(v, lim, thrusts_at):
+    lo, hi = v.thrust_min, v.thrust_max
+    assert lim.binding, "some rotor must bind"
+    for k, bound in lim.binding:
+        target = lo[k - 1] if bound == "lower" else hi[k - 1]
+        assert abs(lim.thrusts[k - 1] - target) < TOL_LIMIT
+    others = [i for i in range(v.n_rotors) if i + 1 not in lim.binding_rotors]
+    assert np.all(lim.thrusts[others] > lo[others] + TOL_LIMIT)
+    assert np.all(lim.thrusts[others] < hi[others] - TOL_LIMIT)
+    np.testing.assert_allclose(thrusts_at(lim.value), lim.thrusts, atol=1e-12)
+
+
+@pytest.mark.parametrize("which", ["roll", "pitch"])
+@pytest.mark.parametrize("direction", [1, -1])
+def test_max_hover_angle_binds_exactly(betax, which, direction):
+    fn = L.max_hover_roll if which == "roll" else L.max_hover_pitch
+
+    def thrusts_at(a):
+        return L.hover_thrusts(betax, a, 0.0) if which == "roll" else L.hover_thrusts(betax, 0, a)
+
+    lim = fn(betax, direction)
+    assert np.sign(lim.value) == direction
+    _check_limit(betax, lim, thrusts_at)
+    eps = 1e-4 * direction  # rad
+    assert L.thrust_margin(betax, thrusts_at(lim.value + eps)) < 0.0
+    assert L.thrust_margin(betax, thrusts_at(lim.value - eps)) > 0.0
+    # feasible all the way from level hover to the limit
+    grid = np.linspace(0.0, lim.value - eps, 200)
+    assert np.all(L.thrust_margin(betax, thrusts_at(grid)) > 0.0)
+
+
+def test_max_roll_binding_rotors_vs_paper(betax):
+    pos = L.max_hover_roll(betax)
+    assert pos.binding == ((1, "lower"), (4, "lower"))  # paper: rotor 4 (tied with 1)
+    assert 4 in pos.binding_rotors and pos.bound == "lower"
+    neg = L.max_hover_roll(betax, -1)
+    assert neg.binding_rotors == (2, 3, 5, 6) and neg.bound == "lower"
+
+
+def test_negative_roll_limit_is_cant_angle_for_ideal_rotors():
+    # at roll −α* the gravity force lies along rotors 1 and 4: the others drop to 0
+    for a in (35.0, 47.0, 60.0):
+        v = Hexarotor.betax(alpha_deg=a, thrust_min=0.0)
+        assert L.max_hover_roll(v, -1).degrees == pytest.approx(-a, abs=1e-9)
+
+
+def test_max_roll_decreases_with_idle_thrust():
+    idle = np.linspace(0.0, 1.5, 7)
+    roll = [L.max_hover_roll(Hexarotor.betax(thrust_min=t)).value for t in idle]
+    push = [L.max_push_force(Hexarotor.betax(thrust_min=t)).value for t in idle]
+    assert np.all(np.diff(roll) < 0.0)
+    assert np.all(np.diff(push) < 0.0)
+
+
+def test_level_hover_infeasible_raises():
+    v = Hexarotor.betax(thrust_min=5.0)  # above the 4.15 N hover thrust
+    with pytest.raises(ValueError, match="cannot hover"):
+        L.max_hover_roll(v)
+    with pytest.raises(ValueError, match="cannot hover"):
+        L.max_push_force(v)
+    assert "cannot hover" in L.format_report(v)
+
+
+# ------------------------------------------------------------------ push
+@pytest.mark.parametrize("roll,pitch", [(0.0, 0.0), (0.2, 0.0), (-0.1, 0.15)])
+def test_max_push_binds_exactly(betax, roll, pitch):
+    from scipy.optimize import brentq
+
+    lim = L.max_push_force(betax, roll, pitch)
+
+    def thrusts_at(p):
+        return L.hover_thrusts(betax, roll, pitch, p)
+
+    _check_limit(betax, lim, thrusts_at)
+    assert L.thrust_margin(betax, thrusts_at(lim.value + 1e-4)) < 0.0
+    assert L.thrust_margin(betax, thrusts_at(lim.value - 1e-4)) > 0.0
+    # the closed form agrees with a root search on the margin
+    p = brentq(lambda x: L.thrust_margin(betax, thrusts_at(x)), 0.0, 40.0, xtol=1e-13)
+    assert lim.value == pytest.approx(p, abs=1e-9)
+
+
+def test_max_push_binding_rotors_vs_paper(betax):
+    lim = L.max_push_force(betax)
+    assert lim.binding == ((2, "lower"), (5, "lower"))  # paper: rotor 2 (tied with 5)
+    np.testing.assert_allclose(lim.value, L.max_hover_force(betax, [1, 0, 0]).value, rtol=1e-12)
+
+
+def test_body_force_limits(betax):
+    lims = L.body_force_limits(betax)
+    assert set(lims) == {"+x", "-x", "+y", "-y", "+z", "-z"}
+    # ±x symmetric, up limited by all rotors at the top, down by all at idle
+    assert lims["+x"].value == pytest.approx(lims["-x"].value, rel=1e-12)
+    up = 6 * betax.thrust_max[0] * math.cos(math.radians(47.0)) - betax.mass * G
+    down = betax.mass * G - 6 * betax.thrust_min[0] * math.cos(math.radians(47.0))
+    assert lims["+z"].value == pytest.approx(up, rel=1e-12)
+    assert lims["-z"].value == pytest.approx(down, rel=1e-12)
+    assert lims["+z"].bound == "upper" and lims["-z"].bound == "lower"
+
+
+# ------------------------------------------------------------------ wrench set
+def test_feasible_wrench_vertices(betax):
+    W, lam = L.feasible_wrench_vertices(betax, return_thrusts=True)
+    assert W.shape == (64, 6) and lam.shape == (64, 6)
+    assert len({tuple(r) for r in np.round(W, 9)}) == 64
+    np.testing.assert_allclose(W @ betax.allocation_pinv.T, lam, atol=1e-11)
+    np.testing.assert_allclose(L.wrench_margin(betax, W), 0.0, atol=1e-11)
+    # the centre of the zonotope is inside with margin (λ_max − λ_min)/2
+    c = W.mean(axis=0)
+    half = 0.5 * (betax.thrust_max[0] - betax.thrust_min[0])
+    assert L.wrench_margin(betax, c) == pytest.approx(half, rel=1e-12)
+
+
+def test_wrench_margin_signed(betax):
+    lo, hi = betax.thrust_min, betax.thrust_max
+    lam = np.array([lo[0] + 0.3, 5.0, 6.0, 7.0, 8.0, 9.0])
+    assert L.wrench_margin(betax, betax.wrench(lam)) == pytest.approx(0.3, abs=1e-12)
+    out = lam.copy()
+    out[0], out[3] = lo[0] - 0.3, hi[3] + 0.4
+    assert L.wrench_margin(betax, betax.wrench(out)) == pytest.approx(-0.5, abs=1e-12)
+    batch = np.stack([betax.wrench(lam), betax.wrench(out)])
+    np.testing.assert_allclose(L.wrench_margin(betax, batch), [0.3, -0.5], atol=1e-12)
+
+
+def test_force_set_metrics(betax):
+    m = L.force_set_metrics(betax)
+    f0 = L.hover_wrench(betax)[3:]
+    r = m["force_radius"]
+    rng = np.random.default_rng(1)
+    e = rng.normal(size=(500, 3))
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+    W = np.concatenate([np.zeros((500, 3)), f0 + r * e], axis=1)
+    assert np.all(L.wrench_margin(betax, W) > -1e-9)
+    # a slightly larger ball leaves the set along the closest constraint's normal
+    D = betax.allocation_pinv[:, 3:]
+    lam0 = D @ f0
+    n = np.linalg.norm(D, axis=1)
+    k = int(np.argmin((lam0 - betax.thrust_min) / n))  # the lower limits are closest
+    e_worst = -D[k] / n[k]
+    w_out = np.concatenate([np.zeros(3), f0 + 1.001 * r * e_worst])
+    assert L.wrench_margin(betax, w_out) < 0.0
+    assert r <= L.max_hover_force(betax, [0, 1, 0]).value + 1e-12
+    dv = np.prod(betax.thrust_max - betax.thrust_min)
+    assert m["wrench_volume"] == pytest.approx(abs(np.linalg.det(betax.allocation_matrix)) * dv)
+    assert m["force_volume"] > 0.0
+
+
+# ------------------------------------------------------------------ idle thrust
+def test_default_idle_thrust_equals_fit(betax):
+    fit = L.fit_idle_thrust()
+    assert L.DEFAULT_IDLE_THRUST == pytest.approx(fit.thrust_min, abs=1e-3)
+    np.testing.assert_allclose(betax.thrust_min, L.DEFAULT_IDLE_THRUST)
+    # the documented predictions
+    assert fit.max_roll_deg == pytest.approx(25.92, abs=0.01)
+    assert fit.max_push == pytest.approx(9.62, abs=0.01)
+    assert fit.roll_binding == ((1, "lower"), (4, "lower"))
+    assert fit.push_binding == ((2, "lower"), (5, "lower"))
+    # single-target fits bracket the least-squares one
+    assert fit.thrust_min_push_exact < fit.thrust_min < fit.thrust_min_roll_exact
+    r = L.max_hover_roll(Hexarotor.betax(thrust_min=fit.thrust_min_roll_exact))
+    assert r.degrees == pytest.approx(L.PAPER_MAX_ROLL_DEG, abs=1e-6)
+    p = L.max_push_force(Hexarotor.betax(thrust_min=fit.thrust_min_push_exact))
+    assert p.value == pytest.approx(L.PAPER_MAX_PUSH, abs=1e-6)
+
+
+# ------------------------------------------------------------------ trade-off
+def test_limits_table_consistent():
+    alphas = [30.0, 47.0, 60.0]
+    idle = [0.0, L.DEFAULT_IDLE_THRUST]
+    T = L.limits_table(alphas, idle)
+    assert T["max_roll_deg"].shape == (3, 2) and T["max_push"].shape == (3, 2)
+    v = Hexarotor.betax(alpha_deg=47.0)
+    assert T["max_roll_deg"][1, 1] == pytest.approx(L.max_hover_roll(v).degrees, abs=1e-12)
+    assert T["max_push"][1, 1] == pytest.approx(L.max_push_force(v).value, abs=1e-12)
+    assert T["min_roll_deg"][1, 0] == pytest.approx(-47.0, abs=1e-9)
+    # more cant: more lateral authority
+    assert np.all(np.diff(T["max_roll_deg"], axis=0) > 0)
+    assert np.all(np.diff(T["max_push"], axis=0) > 0)
+    # an idle thrust above the hover thrust gives NaN, not an error
+    T2 = L.limits_table([47.0], [5.0])
+    assert np.isnan(T2["max_roll_deg"][0, 0]) and T2["roll_binding"][0, 0] is None
+
+
+def test_plot_limits():
+    from matplotlib.figure import Figure
+
+    fig = L.plot_limits([20.0, 47.0, 70.0], [0.0, L.DEFAULT_IDLE_THRUST])
+    assert isinstance(fig, Figure)
+    axes = fig.get_axes()
+    assert len(axes) == 2
+    assert len(axes[0].get_lines()) >= 2
+
+
+def test_format_report(betax):
+    text = L.format_report(betax)
+    assert "max roll (+)" in text and "rotors 1, 4 at lower limit" in text
+    assert "max push" in text and "rotors 2, 5 at lower limit" in text
+    assert "4.147" in text and "17.19" in text
+    assert len(text.splitlines()) >= 9
+
+
+# ------------------------------------------------------------------ bad input
+def test_bad_input(betax):
+    with pytest.raises(ValueError, match="roll"):
+        L.hover_thrusts(betax, roll=float("nan"))
+    with pytest.raises(ValueError, match="push"):
+        L.hover_thrusts(betax, push="ten")
+    with pytest.raises(ValueError, match="W must have shape"):
+        L.wrench_margin(betax, np.zeros(5))
+    with pytest.raises(ValueError, match="thrusts"):
+        L.thrust_margin(betax, np.zeros(4))
+    with pytest.raises(ValueError, match="direction"):
+        L.max_hover_roll(betax, 0)
+    with pytest.raises(ValueError, match="direction"):
+        L.max_hover_force(betax, [0, 0, 0])
+    with pytest.raises(ValueError, match="alphas_deg"):
+        L.limits_table([0.0, 47.0], [0.1])
+    with pytest.raises(ValueError, match="idle_thrusts"):
+        L.limits_table([47.0], [-0.1])
+    with pytest.raises(ValueError, match="target_push"):
+        L.fit_idle_thrust(target_push=-1.0)
+    with pytest.raises(TypeError, match="vehicle"):
+        L.hover_thrusts("betaX")
