@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= out
 
-.PHONY: run test lint bench clean
+.PHONY: run test test-slow lint bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -26,8 +26,19 @@ test: $(VENV)/.installed-dev
 	$(BIN)/ruff check src tests benchmarks examples
 	$(BIN)/python -m pytest -q
 
+# the long soak and Monte-Carlo runs (CI runs their short forms in `make test`)
+test-slow: $(VENV)/.installed-dev
+	$(BIN)/python -m pytest -q -m slow
+
+lint: $(VENV)/.installed-dev
+	$(BIN)/ruff check src tests benchmarks examples
+	$(BIN)/ruff format --check src tests benchmarks examples
+
 bench: $(VENV)/.installed-dev
 	$(BIN)/python benchmarks/bench_step.py
 
+# numba caches compiled kernels next to the sources; a cache compiled against an
+# older version of a module it calls is not invalidated by numba: clean it.
 clean:
 	rm -rf $(OUT) .pytest_cache
+	find src -name '*.nbi' -delete -o -name '*.nbc' -delete

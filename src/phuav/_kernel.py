@@ -44,8 +44,8 @@ from .dynamics import _pdot_into, _twist_into
 from .se3 import _ad_apply, _mul4_into, _se3_exp_into
 
 # vehicle parameters (per vehicle)
-V_M, V_G, V_JINV, V_RE = 0, 1, 2, 11
-V_SIZE = 14
+V_M, V_G, V_JINV, V_RE, V_MEFF = 0, 1, 2, 11, 14
+V_SIZE = 15
 # per-rotor parameters
 R_COL, R_KF, R_TAU = 0, 6, 7
 R_SIZE = 8
@@ -68,8 +68,9 @@ def contact_force(env, H, T, r_E, F_B, out):
     """Unilateral compliant wall at the tip, plus wind drag; body wrench in F_B.
 
     Wall: penetration ``d = n·(p_w − p_E)``; normal force
-    ``F_n = max(0, k d + c ḋ)`` for d > 0 (a Kelvin–Voigt spring-damper that
-    never pulls); smooth Coulomb friction ``F_t = −μ F_n v_t/√(|v_t|² + ε²)``.
+    ``F_n = max(0, k d + c d ḋ)`` for d > 0 (a Hunt–Crossley spring-damper that
+    never pulls and is continuous at first touch); smooth Coulomb friction
+    ``F_t = −μ F_n v_t/√(|v_t|² + ε²)``.
     Wind: drag ``−(c₁ + c₂|v_rel|) v_rel`` at the CoM, v_rel = R v − w
     (``out[3:6]`` holds w on entry).
 
@@ -99,7 +100,7 @@ def contact_force(env, H, T, r_E, F_B, out):
             vn = n0 * vI0 + n1 * vI1 + n2 * vI2
             ddot = -vn
             k = env[E_WK]
-            Fn = k * d + env[E_WC] * ddot
+            Fn = d * (k + env[E_WC] * ddot)
             if Fn < 0.0:
                 Fn = 0.0
             vt0 = vI0 - vn * n0
@@ -279,6 +280,134 @@ def _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, h
     _mul4_into(H0, E, H)
 
 
+#: Steps that cross contact onset or release are redone as this many substeps:
+#: the Hunt–Crossley force is continuous there but its slope is not, which
+#: costs a fixed-step RK4 its order on that one step (error O(h²) instead of
+#: O(h⁵)); 16 substeps make it 256× smaller.
+CONTACT_REFINE = 16
+#: Largest h·λ allowed in one substep, λ the fastest contact rate: friction
+#: slope μ F_n/(ε m_t) over the tip's tangential effective mass, wall damping
+#: c d/m_n and wall frequency √(k/m_n) over its normal effective mass.  The
+#: regularised Coulomb law is stiff at high normal force; RK4 is stable to
+#: h λ ≈ 2.8, and its energy error per step is ~(h λ)⁵/120.
+CONTACT_STEP = 0.1
+#: The same bound for the friction slope alone: friction only dissipates, and
+#: a looser bound keeps steady sliding contact at 2 substeps per step at 10 N.
+FRICTION_STEP = 0.5
+MAX_SUBSTEPS = 256
+
+
+@core
+def _gap(env, H, r_E):
+    """Penetration d = n·(p_w − p_E) of the tip into the wall (> 0 in contact)."""
+    d = 0.0
+    for a in range(3):
+        p = H[a, 3] + H[a, 0] * r_E[0] + H[a, 1] * r_E[1] + H[a, 2] * r_E[2]
+        d += env[E_WN + a] * (env[E_WP + a] - p)
+    return d
+
+
+@core
+def _contact_substeps(env, H, P, veh, h, held):
+    """Substeps that keep the contact resolved at the current normal force."""
+    d = _gap(env, H, veh[V_RE : V_RE + 3])
+    if d <= 0.0:
+        return 1
+    Jinv = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            Jinv[a, b] = veh[V_JINV + 3 * a + b]
+    T = np.empty(6)
+    _twist_into(Jinv, veh[V_M], P, T)
+    F = np.empty(6)
+    info = np.empty(6)
+    info[3] = held[0]
+    info[4] = held[1]
+    info[5] = held[2]
+    contact_force(env, H, T, veh[V_RE : V_RE + 3], F, info)
+    # normal effective mass 1/(1/m + (r × n_B)ᵀ J⁻¹ (r × n_B)), n_B = Rᵀ n
+    r = veh[V_RE : V_RE + 3]
+    nb = np.empty(3)
+    for a in range(3):
+        nb[a] = H[0, a] * env[E_WN] + H[1, a] * env[E_WN + 1] + H[2, a] * env[E_WN + 2]
+    c0 = r[1] * nb[2] - r[2] * nb[1]
+    c1 = r[2] * nb[0] - r[0] * nb[2]
+    c2 = r[0] * nb[1] - r[1] * nb[0]
+    q = 0.0
+    for a in range(3):
+        q += (c0 * Jinv[a, 0] + c1 * Jinv[a, 1] + c2 * Jinv[a, 2]) * (c0, c1, c2)[a]
+    m_n = 1.0 / (1.0 / veh[V_M] + q)
+    lam = max(env[E_WC] * d / m_n, math.sqrt(env[E_WK] / m_n))
+    lam_f = env[E_WMU] * info[0] / (env[E_WEPS] * veh[V_MEFF])
+    n = int(math.ceil(max(lam * h / CONTACT_STEP, lam_f * h / FRICTION_STEP)))
+    return min(max(n, 1), MAX_SUBSTEPS)
+
+
+@core
+def _step_refined(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, depth):
+    """One RKMK4 step; redone as CONTACT_REFINE substeps (each checked again,
+    ``depth`` levels deep) if it crosses contact onset or release."""
+    r_E = veh[V_RE : V_RE + 3]
+    d0 = _gap(env, H, r_E)
+    H0 = H.copy()
+    P0 = P.copy()
+    w0 = wr.copy()
+    a0 = acc.copy()
+    _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl)
+    if depth == 0 or (d0 > 0.0) == (_gap(env, H, r_E) > 0.0):
+        return
+    H[:, :] = H0
+    P[:] = P0
+    wr[:] = w0
+    acc[:] = a0
+    hs = h / CONTACT_REFINE
+    for _ in range(CONTACT_REFINE):
+        if depth == 1:
+            _rkmk4_step(H, P, wr, acc, hs, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl)
+        else:
+            _step_refined1(H, P, wr, acc, hs, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl)
+
+
+@core
+def _step_refined1(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl):
+    # numba has no general recursion: the second refinement level is spelled out
+    r_E = veh[V_RE : V_RE + 3]
+    d0 = _gap(env, H, r_E)
+    H0 = H.copy()
+    P0 = P.copy()
+    w0 = wr.copy()
+    a0 = acc.copy()
+    _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl)
+    if (d0 > 0.0) == (_gap(env, H, r_E) > 0.0):
+        return
+    H[:, :] = H0
+    P[:] = P0
+    wr[:] = w0
+    acc[:] = a0
+    hs = h / CONTACT_REFINE
+    for _ in range(CONTACT_REFINE):
+        _rkmk4_step(H, P, wr, acc, hs, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl)
+
+
+@core
+def _step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl):
+    """One physics step of length h, split where contact makes it stiff or rough.
+
+    Without a wall this is one RKMK4 step.  With a wall the step is split into
+    substeps that resolve the contact (:data:`CONTACT_STEP`), and a (sub)step
+    that crosses contact onset or release is redone as :data:`CONTACT_REFINE`
+    substeps, twice nested (the crossing's error falls by 16⁴).
+    """
+    if env[E_WALL] < 0.5:
+        _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl)
+        return
+    n = _contact_substeps(env, H, P, veh, h, held)
+    for _ in range(n):
+        _step_refined(
+            H, P, wr, acc, h / n, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, 2
+        )
+
+
 @core
 def _check(H, P):
     for i in range(3):
@@ -306,7 +435,7 @@ def _advance(
         if status[i] != ST_OK:
             continue
         for _ in range(nsub):
-            _rkmk4_step(
+            _step(
                 H[i],
                 P[i],
                 wr[i],

@@ -31,11 +31,19 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", help="built-in name (see `phuav list`) or path to a .toml file")
     r.add_argument("--out", default=None, help="output folder (default out/NAME)")
     r.add_argument("--duration", type=float, default=None, help="override the duration (s)")
-    r.add_argument("--ideal", action="store_true",
-                   help="ideal actuation: continuous law, no motor lag, no limits")
+    r.add_argument(
+        "--ideal",
+        action="store_true",
+        help="ideal actuation: continuous law, no motor lag, no limits",
+    )
     r.add_argument("--no-plots", action="store_true", help="skip the figures")
-    r.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                   help="override a scenario field, e.g. controller.K_t=[20,20,20]")
+    r.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a scenario field, e.g. controller.K_t=[20,20,20]",
+    )
     r.add_argument("--seed", type=int, default=None, help="override the seed")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -135,9 +143,13 @@ def _run_with_progress(sim, sc, H0, T0, show):
         return sim.run(sc.duration, H0=H0, T0=T0)
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                  TextColumn("{task.completed:.0f}/{task.total:.0f} s"), TimeRemainingColumn(),
-                  transient=True) as prog:
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed:.0f}/{task.total:.0f} s"),
+        TimeRemainingColumn(),
+        transient=True,
+    ) as prog:
         task = prog.add_task(sc.name, total=sc.duration)
         last = [0.0]
 
@@ -155,19 +167,26 @@ def _print_summary(res, sc, out, wall):
 
     s = res.summary()
     con = Console(highlight=False)
-    tab = Table(title=f"{sc.name} ({'ideal' if sc.ideal else 'realistic'} actuation)",
-                show_header=False)
+    tab = Table(
+        title=f"{sc.name} ({'ideal' if sc.ideal else 'realistic'} actuation)", show_header=False
+    )
     tab.add_row("ended", s["reason"])
     tab.add_row("settling time", _fmt(s["settling_time_s"], "s"))
-    tab.add_row("max / final position error", f"{s['max_position_error_m']:.3f} / "
-                f"{s['final_position_error_m']:.4f} m")
+    tab.add_row(
+        "max / final position error",
+        f"{s['max_position_error_m']:.3f} / {s['final_position_error_m']:.4f} m",
+    )
     tab.add_row("max attitude error", f"{s['max_attitude_error_deg']:.2f} deg")
     tab.add_row("max contact force", f"{s['max_force_normal_N']:.2f} N")
-    tab.add_row("time saturated per rotor", ", ".join(f"{x:.1f}" for x in s["time_saturated_s"])
-                + " s")
+    tab.add_row(
+        "time saturated per rotor", ", ".join(f"{x:.1f}" for x in s["time_saturated_s"]) + " s"
+    )
     if "energy_balance_residual_J" in s:
-        tab.add_row("energy-balance residual", f"{s['energy_balance_residual_J']:.2e} J "
-                    f"({s['energy_balance_relative']:.1e} of max H_cl)")
+        tab.add_row(
+            "energy-balance residual",
+            f"{s['energy_balance_residual_J']:.2e} J "
+            f"({s['energy_balance_relative']:.1e} of max H_cl)",
+        )
     tab.add_row("wall-clock", f"{wall:.2f} s")
     con.print(tab)
     df = res.to_pandas()
@@ -175,9 +194,11 @@ def _print_summary(res, sc, out, wall):
     if sc.environment.wall is not None:
         fmax = df["force_normal"].max()
         i = int(df["force_normal"].to_numpy().argmax())
-        low = [k + 1 for k in range(n) if df[f"sat_low_{k + 1}"].iloc[max(i - 50, 0):].any()]
-        con.print(f"max normal force {fmax:.2f} N (measured {df['force_measured'].max():.2f} N); "
-                  f"rotors at the lower limit: {low or 'none'}")
+        low = [k + 1 for k in range(n) if df[f"sat_low_{k + 1}"].iloc[max(i - 50, 0) :].any()]
+        con.print(
+            f"max normal force {fmax:.2f} N (measured {df['force_measured'].max():.2f} N); "
+            f"rotors at the lower limit: {low or 'none'}"
+        )
     if sc.name == "tilted-hover" or "tilted" in sc.name:
         dt = np.diff(df["t"].to_numpy(), append=df["t"].iloc[-1])
         for k in range(n):
@@ -186,12 +207,16 @@ def _print_summary(res, sc, out, wall):
                 con.print(f"rotor {k + 1} commanded to zero PWM for {off:.1f} s")
         m = df["t"] >= 130.0
         if m.any():
-            con.print(f"roll for t >= 130 s: mean {df['roll'][m].mean():.2f} deg, "
-                      f"max drift {np.hypot(df['x'] - df['x_d'], df['y'] - df['y_d'])[m].max():.3f} m")
+            con.print(
+                f"roll for t >= 130 s: mean {df['roll'][m].mean():.2f} deg, "
+                f"max drift {np.hypot(df['x'] - df['x_d'], df['y'] - df['y_d'])[m].max():.3f} m"
+            )
     if sc.paper.notes:
         con.print(f"paper: {sc.paper.notes}")
-    con.print(f"wrote {out}/log.csv, metadata.json" + ("" if not (out / "overview.png").exists()
-                                                       else " and figures"))
+    con.print(
+        f"wrote {out}/log.csv, metadata.json"
+        + ("" if not (out / "overview.png").exists() else " and figures")
+    )
     if not res.ok:
         con.print(f"[red]run diverged: {res.reason()}[/red]")
 

@@ -7,10 +7,13 @@ seeded gust generator and the wall's force/torque sensor.
 Contact (documented choices; the paper gives no numbers): the wall is a plane
 through ``point`` with unit ``normal`` pointing out of the wall, into free
 space.  At the tip's penetration ``d > 0`` it pushes back with
-``F_n = max(0, k d + c ḋ)``: a Kelvin–Voigt spring-damper that never pulls.
-``k = 1e4 N/m`` (1 mm of deflection per 10 N, the order of a rigidly mounted
-ATI Mini40 on an aluminium frame plus the rod's tip compliance) and
-``c = 100 N·s/m`` (0.4 of critical damping for the vehicle's 1.73 kg) keep the
+``F_n = max(0, k d + c d ḋ)``: a Hunt–Crossley spring-damper that never pulls.
+Its damping grows with the penetration, so the force is continuous at first
+touch (a Kelvin–Voigt ``k d + c ḋ`` jumps by ``c ḋ`` there, which costs the
+fixed-step integrator its accuracy at every impact).  ``k = 1e4 N/m`` (1 mm of
+deflection per 10 N, the order of a rigidly mounted ATI Mini40 on an aluminium
+frame plus the rod's tip compliance) and ``c = 1e5 N·s/m²`` (an equivalent
+viscous damping of 100 N·s/m, 0.4 of critical for 1.73 kg, at 1 mm) keep the
 contact stiff yet resolved by the 1 ms physics step (ω h ≈ 0.08).  Friction is
 Coulomb's, regularised as ``−μ F_n v_t / √(|v_t|² + ε²)`` with μ = 0.3 and
 ε = 1 cm/s: a smaller ε makes the friction law stiffer than the 1 ms step
@@ -80,7 +83,7 @@ class Wall:
     point: tuple[float, float, float] = (1.0, 0.0, 0.0)
     normal: tuple[float, float, float] = (-1.0, 0.0, 0.0)
     stiffness: float = 1.0e4
-    damping: float = 100.0
+    damping: float = 1.0e5
     friction: float = 0.3
     friction_eps: float = 1.0e-2
     sensor: ForceSensor = field(default_factory=ForceSensor)
@@ -95,7 +98,7 @@ class Wall:
         object.__setattr__(self, "normal", tuple((n / nn).tolist()))
         if not float(self.stiffness) > 0:
             raise ValueError(f"wall.stiffness must be > 0 N/m; got {self.stiffness}")
-        _nonneg("wall.damping", self.damping, "N s/m")
+        _nonneg("wall.damping", self.damping, "N s/m^2, Hunt-Crossley")
         _nonneg("wall.friction", self.friction, "Coulomb coefficient")
         if not float(self.friction_eps) > 0:
             raise ValueError(f"wall.friction_eps must be > 0 m/s; got {self.friction_eps}")

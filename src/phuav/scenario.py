@@ -56,6 +56,11 @@ class VehicleCfg(_Model):
     )
     tau_m: float = Field(0.0182, ge=0, description="s, motor time constant")
     ee_control_point: float = Field(0.5, description="m, end-effector tip along body +x")
+    com_offset: Vec3 = Field(
+        [0.0, 0.0, 0.0],
+        description="m, true CoM from the geometric centre; the "
+        "allocation keeps assuming 0 (model error)",
+    )
 
     @field_validator("J")
     @classmethod
@@ -114,7 +119,7 @@ class WallCfg(_Model):
     point: Vec3 = Field([1.0, 0.0, 0.0], description="m, a point of the wall plane")
     normal: Vec3 = Field([-1.0, 0.0, 0.0], description="unit normal, out of the wall")
     stiffness: float = Field(1.0e4, gt=0, description="N/m")
-    damping: float = Field(100.0, ge=0, description="N s/m")
+    damping: float = Field(1.0e5, ge=0, description="N s/m^2, Hunt-Crossley: F = k d + c d ḋ")
     friction: float = Field(0.3, ge=0, description="Coulomb coefficient")
     friction_eps: float = Field(1.0e-2, gt=0, description="m/s, friction regularisation")
     sensor: SensorCfg = Field(default_factory=SensorCfg)
@@ -342,7 +347,22 @@ def build(sc: Scenario):
         thrust_min=v.thrust_min,
         tau_m=v.tau_m,
         ee_control_point=v.ee_control_point,
+        com_offset=v.com_offset,
     )
+    nominal = None
+    if any(v.com_offset):
+        nominal = Hexarotor.betax(
+            mass=v.mass,
+            J=J,
+            L=v.L,
+            alpha_deg=v.alpha_deg,
+            drag_ratio=v.drag_ratio,
+            k_f=v.k_f,
+            omega_max=v.omega_max,
+            thrust_min=v.thrust_min,
+            tau_m=v.tau_m,
+            ee_control_point=v.ee_control_point,
+        )
     c = sc.controller
     H_B_CS = veh.H_B_CS_tip if c.center_of_stiffness == "tip" else np.eye(4)
     ctrl = EBPBC(
@@ -377,6 +397,7 @@ def build(sc: Scenario):
         sensing=Sensing(**sc.sensing.model_dump()),
         ideal=sc.ideal,
         seed=sc.seed,
+        allocation_model=nominal,
     )
     H0 = se3.make_pose(se3.rpy_to_R(*np.radians(sc.initial.rpy_deg)), np.array(sc.initial.position))
     T0 = np.array(sc.initial.twist)

@@ -60,7 +60,10 @@ def _stack_vehicles(vehicles: Sequence[Multirotor]):
     for i, v in enumerate(vehicles):
         veh[i, K.V_M] = v.mass
         veh[i, K.V_JINV : K.V_JINV + 9] = np.linalg.inv(v.J).ravel()
-        veh[i, K.V_RE : K.V_RE + 3] = v.H_B_E[:3, 3]
+        r_E = v.H_B_E[:3, 3]
+        veh[i, K.V_RE : K.V_RE + 3] = r_E
+        # effective mass of the tip for tangential pushes: 1/m + |r_E|²/J_min
+        veh[i, K.V_MEFF] = 1.0 / (1.0 / v.mass + r_E @ r_E / np.linalg.eigvalsh(v.J)[0])
         rot[i, :, K.R_COL : K.R_COL + 6] = v.allocation_matrix.T
         rot[i, :, K.R_KF] = v.k_f
         rot[i, :, K.R_TAU] = v.tau_m
@@ -82,6 +85,11 @@ class Simulator:
     timing, sensing : see :mod:`phuav.sensing`.
     ideal : evaluate the EB-PBC law continuously with perfect actuation.
     n : batch size when a single vehicle and controller are given.
+    allocation_model : the vehicle the flight stack believes it flies (its M
+        and thrust limits are used by the allocation), default the vehicle
+        itself; a nominal model here and a perturbed ``vehicle`` simulate
+        model uncertainty (Remark 3).
+    gravity : m/s², default the EB-PBC controller's g, else 9.81.
     seed : seeds every random stream (gusts, sensor noise).
     """
 
@@ -93,6 +101,8 @@ class Simulator:
     sensing: Sensing = field(default_factory=Sensing)
     ideal: bool = False
     n: int | None = None
+    allocation_model: Multirotor | None = None
+    gravity: float | None = None
     seed: int = 0
     parallel: bool | None = None
 
@@ -162,14 +172,19 @@ class Simulator:
             raise ValueError(f"T0 must be finite with shape (..., 6); got shape {T0.shape}")
         T0 = np.array(np.broadcast_to(T0, (N, 6)))
         veh, rot = _stack_vehicles(self.vehicles)
-        g = self._pbc[0].g if self._pbc else 9.81
+        if self.gravity is not None:
+            g = float(self.gravity)
+        else:
+            g = self._pbc[0].g if self._pbc else 9.81
         veh[:, K.V_G] = g
         I6 = np.stack([v.inertia for v in self.vehicles])
         P = np.einsum("nij,nj->ni", I6, T0)
-        M = np.stack([v.allocation_matrix for v in self.vehicles])
-        Mp = np.stack([v.allocation_pinv for v in self.vehicles])
-        lo = np.stack([v.thrust_min for v in self.vehicles])
-        hi = np.stack([v.thrust_max for v in self.vehicles])
+        am = self.vehicles if self.allocation_model is None else [self.allocation_model] * N
+        M_true = np.stack([v.allocation_matrix for v in self.vehicles])
+        M = np.stack([v.allocation_matrix for v in am])
+        Mp = np.stack([v.allocation_pinv for v in am])
+        lo = np.stack([v.thrust_min for v in am])
+        hi = np.stack([v.thrust_max for v in am])
         kf = rot[:, :, K.R_KF]
         om_idle = np.stack([v.omega_idle for v in self.vehicles])
         om_max = np.stack([v.omega_max for v in self.vehicles])
@@ -266,7 +281,7 @@ class Simulator:
                     pwm=pwm_cmd,
                     W_des=W_des,
                     dW=dW,
-                    W_act=np.einsum("nij,nj->ni", M, lam_act),
+                    W_act=np.einsum("nij,nj->ni", M_true, lam_act),
                     acc=acc,
                     E_ref=E_ref,
                     contact=contact,

@@ -340,16 +340,25 @@ class Hexarotor(Multirotor):
         thrust_min: float,
         tau_m: float,
         ee_control_point: float = 0.0,
+        com_offset=(0.0, 0.0, 0.0),
         name: str = "hexarotor",
     ) -> Hexarotor:
         """ξ_k = Rz(ψ_k)[L,0,0], u_k = Rz(ψ_k)Rx(α_k)ê₃, ψ_k = (k−1)π/3,
-        α_k = (−1)^{k+1} α*, σ_k = (−1)^k (Section III)."""
+        α_k = (−1)^{k+1} α*, σ_k = (−1)^k (Section III).
+
+        ``com_offset`` (m) places the centre of mass away from the geometric
+        centre (Ψ_B stays at the CoM, so the rotors and the tip move by −c in
+        Ψ_B); the paper's model has c = 0.
+        """
         a = math.radians(alpha_deg)
+        c = _finite("com_offset", com_offset)
+        if c.shape != (3,):
+            raise ValueError(f"com_offset must be 3 numbers (m); got {com_offset!r}")
         rotors = []
         for k in range(1, 7):
             psi = (k - 1) * math.pi / 3.0
             Rz = se3.rot_z(psi)
-            xi = Rz @ np.array([L, 0.0, 0.0])
+            xi = Rz @ np.array([L, 0.0, 0.0]) - c
             u = Rz @ se3.rot_x((-1) ** (k + 1) * a) @ np.array([0.0, 0.0, 1.0])
             rotors.append(
                 Rotor(
@@ -366,7 +375,7 @@ class Hexarotor(Multirotor):
         J = np.asarray(J, dtype=np.float64)
         if J.shape == (3,):
             J = np.diag(J)
-        H_B_E = se3.make_pose(xi=np.array([ee_control_point, 0.0, 0.0]))
+        H_B_E = se3.make_pose(xi=np.array([ee_control_point, 0.0, 0.0]) - c)
         return cls(tuple(rotors), mass, J, H_B_E, name=name)
 
     @classmethod

@@ -1,0 +1,293 @@
+"""The paper's closed-loop claims, demonstrated by running the simulator.
+
+Section VI: passivity (51), (54); almost-global asymptotic stability of
+(I, 0) with the three other equilibria (50) unstable; the tip impedance (55);
+and the energy bookkeeping that makes these checkable with saturation,
+sensing and contact (Remark 3).
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from phuav import _kernel as K
+from phuav import se3
+from phuav.analysis import equilibria, tip_impedance
+from phuav.controller import EBPBC
+from phuav.environment import Environment, ForceSensor, Wall, Wind
+from phuav.sensing import Sensing, Timing
+from phuav.simulator import Simulator
+from phuav.vehicle import Hexarotor
+
+PAPER = dict(K_t=[12.0, 12.0, 12.0], K_d=[3.6, 3.5, 2.1, 7.0, 7.0, 7.0])
+
+
+def controller(veh, K_o=(0.9, 0.7, 0.5), K_t=None, H_B_CS=None, K_d=None):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return EBPBC(
+            K_t=PAPER["K_t"] if K_t is None else K_t,
+            K_o=np.diag(K_o) if np.ndim(K_o) == 1 else K_o,
+            K_d=PAPER["K_d"] if K_d is None else K_d,
+            mass=veh.mass,
+            H_B_CS=H_B_CS,
+        )
+
+
+def random_rotations(rng, n):
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+# ---------------------------------------------------------------- energy
+def test_ideal_energy_balance_closes_and_H_cl_never_rises():
+    # (51): with ideal actuation dH_cl/dt = −Tᵀ K_d T.  The dissipation is
+    # integrated by the same RKMK4 stages as the state, so the balance closes to
+    # the integrator's truncation error (~1e-10 J here), well inside 1e-8 J.
+    veh = Hexarotor.betax()
+    ctrl = controller(veh, K_o=(0.8, 0.8, 0.5))
+    H0 = se3.make_pose(se3.rpy_to_R(*np.radians([20, 20, 90])), [0.6, -0.6, -0.5])
+    res = Simulator(veh, ctrl, ideal=True).run(30.0, H0=H0, T0=[0.5, -0.3, 0.2, 0.4, 0.1, -0.2])
+    s = res.series
+    assert res.ok
+    assert np.max(np.abs(s["balance"][:, 0])) < 1e-8
+    H_cl = s["H_cl"][:, 0]
+    # never rises beyond integration error (1e-9 J per 10 ms tick)
+    assert np.max(np.diff(H_cl)) < 1e-9
+    assert H_cl[-1] < 1e-3 * H_cl[0]
+    # the physical energy balance, independent of the controller, closes too
+    assert np.max(np.abs(s["balance_phys"][:, 0])) < 1e-8
+
+
+def test_realistic_energy_balance_closes_with_saturation_noise_and_latency():
+    # With a 100 Hz zero-order hold, motor lag, clipping, mocap noise and latency the
+    # passivity argument's ΔW term is non-zero (Remark 3); it is integrated too, so
+    # the balance still closes to integration error.
+    veh = Hexarotor.betax()
+    ctrl = controller(veh)
+    sens = Sensing(position_noise=1e-3, attitude_noise=3e-3, gyro_noise=1e-2, latency=0.02)
+    H0 = se3.make_pose(se3.rpy_to_R(*np.radians([35, 0, 60])), [1.0, 0.0, 0.0])
+    res = Simulator(veh, ctrl, sensing=sens, seed=3).run(15.0, H0=H0)
+    half = Simulator(veh, ctrl, sensing=sens, seed=3, timing=Timing(physics_dt=5e-4)).run(
+        15.0, H0=H0
+    )
+    s = res.series
+    assert res.ok
+    assert np.any(s["sat_lo"][:, 0])  # the rotors did saturate
+    assert abs(s["acc"][-1, 0, K.ACC_MISM]) > 1e-3  # and ΔW did work
+    # Each noisy command excites a motor transient (τ_m = 18 ms); RK4's error on
+    # it is (h/τ_m)⁴-small but adds up: ~1e-5 J over 15 s at h = 1 ms, 2e-6 of
+    # H_cl(0).  That it is truncation error shows in its h⁴ scaling.
+    e1 = np.max(np.abs(s["balance"][:, 0]))
+    e2 = np.max(np.abs(half.series["balance"][:, 0]))
+    assert e1 < 1e-4
+    assert e1 / e2 > 8.0  # 16 for a 4th-order method
+    # saturation is visible: ΔW_c in the log equals achieved − desired wrench
+    df = res.to_pandas()
+    sat_rows = df[[f"sat_low_{k}" for k in range(1, 7)]].to_numpy().any(axis=1)
+    assert np.abs(df.loc[sat_rows, "dW_c_f_z"]).max() > 0
+
+
+# --------------------------------------------------------- stability (50)
+def test_almost_global_stability_from_random_states():
+    # From uniformly random attitudes (upside-down included), positions within
+    # 1 m and random twists, every run converges to (I, 0) (Section VI-A).
+    rng = np.random.default_rng(7)
+    n = 24
+    veh = Hexarotor.betax()
+    ctrl = controller(veh, K_o=(0.8, 0.8, 0.5))
+    H0 = se3.make_pose(random_rotations(rng, n), rng.uniform(-1, 1, size=(n, 3)))
+    T0 = np.concatenate([rng.normal(scale=1.0, size=(n, 3)), rng.normal(scale=0.5, size=(n, 3))], 1)
+    sim = Simulator(veh, ctrl, ideal=True, n=n, timing=Timing(physics_dt=2e-3, control_rate=10.0))
+    res = sim.run(60.0, H0=H0, T0=T0)
+    assert res.ok
+    H = res.series["H"][-1]
+    ang = np.degrees(np.linalg.norm(se3.so3_log(H[:, :3, :3]), axis=-1))
+    assert np.max(np.linalg.norm(H[:, :3, 3], axis=-1)) < 1e-2
+    assert np.max(ang) < 0.5
+    # h = 2 ms and tumbling starts: 16x the 1 ms truncation error, still < 1e-5 J
+    assert np.max(np.abs(res.series["balance"])) < 1e-5
+
+
+def test_the_three_other_equilibria_are_unstable():
+    # (50)-(52): at R* = exp(π ẽ_oi) with zero velocity the closed loop stays (it is
+    # an equilibrium); a 1e-3 rad nudge grows and the vehicle turns to R* = I.
+    # The unstable mode is heavily damped (rate ≈ λ_i / K_d,ω ≈ 0.24 /s), so
+    # leaving takes ~35 s.
+    veh = Hexarotor.betax()
+    ctrl = controller(veh, K_o=(0.9, 0.7, 0.5))
+    eqs = [e for e in equilibria(ctrl) if not e.stable]
+    assert len(eqs) == 3
+    n = len(eqs)
+    R_star = np.stack([e.R for e in eqs])
+    nudge = se3.so3_exp(np.tile([1e-3, -1e-3, 1e-3], (n, 1)) / np.sqrt(3))
+    H0 = np.concatenate([se3.make_pose(R_star), se3.make_pose(R_star @ nudge)])
+    sim = Simulator(veh, ctrl, ideal=True, n=2 * n, timing=Timing(control_rate=10.0))
+    res = sim.run(100.0, H0=H0)
+    # stays: round-off (1e-16) grows as e^{0.24 t}, still < 1e-12 rad at t = 20 s
+    k20 = int(np.searchsorted(res.t, 20.0))
+    H20 = res.series["H"][k20]
+    ang20 = np.degrees(np.linalg.norm(se3.so3_log(H20[:n, :3, :3]), axis=-1))
+    np.testing.assert_allclose(ang20, 180.0, atol=1e-9)
+    np.testing.assert_allclose(H20[:n, :3, 3], 0.0, atol=1e-12)
+    H = res.series["H"][-1]
+    ang = np.degrees(np.linalg.norm(se3.so3_log(H[:, :3, :3]), axis=-1))
+    assert np.all(ang[n:] < 1.0)  # leaves and converges to I
+
+
+# -------------------------------------------------------- impedance (55)
+def test_small_motion_at_the_tip_follows_the_linearised_impedance():
+    # Interaction mode (Ψ_CS = Ψ_E): I_E δT̈ + K^E_d δṪ + K_s δT = 0 (55) for a small
+    # free motion.  Nonlinear terms are O(amplitude) ≈ 1e-5 relative, so the
+    # simulated and linear responses agree to 1e-3 relative.
+    veh = Hexarotor.betax()
+    K_t = np.array([[14.0, 3.0, -1.0], [3.0, 10.0, 2.0], [-1.0, 2.0, 12.0]])
+    K_o = np.array([[0.9, 0.1, 0.0], [0.1, 0.7, 0.05], [0.0, 0.05, 0.5]])
+    ctrl = controller(veh, K_o=K_o, K_t=K_t, H_B_CS=veh.H_B_CS_tip)
+    I_E, Kd_E, K_s = tip_impedance(ctrl, veh.inertia, veh.H_B_CS_tip)
+    amp = 1e-5
+    x0 = amp * np.array([1.0, -0.5, 0.8, 0.6, 1.0, -0.7])
+    v0 = amp * np.array([-2.0, 1.0, 0.5, 1.0, -1.0, 2.0])
+    H_D = se3.make_pose(xi=[1.0, 0.0, 2.0])
+    H_B_CS = veh.H_B_CS_tip
+    H0 = H_D @ se3.exp(x0) @ se3.inv(H_B_CS)
+    T0 = se3.Ad(H_B_CS) @ v0  # body twist whose tip twist is v0
+    res = Simulator(veh, ctrl, reference=H_D, ideal=True, timing=Timing(control_rate=100.0)).run(
+        4.0, H0=H0, T0=T0
+    )
+    H = res.series["H"][:, 0]
+    x_sim = se3.log(se3.inv(H_D) @ H @ H_B_CS)
+    n = 6
+    A = np.block(
+        [[np.zeros((n, n)), np.eye(n)], [-np.linalg.solve(I_E, K_s), -np.linalg.solve(I_E, Kd_E)]]
+    )
+    z0 = np.concatenate([x0, v0])
+    x_lin = np.stack([(scipy.linalg.expm(A * t) @ z0)[:n] for t in res.t])
+    err = np.max(np.linalg.norm(x_sim - x_lin, axis=1)) / np.max(np.linalg.norm(x_lin, axis=1))
+    assert err < 1e-3
+
+
+# -------------------------------------------------------------- contact
+def pushing(ideal, *, duration=12.0, depth=0.4, friction=0.3, sensing=None, seed=0):
+    veh = Hexarotor.betax()
+    ctrl = controller(veh, K_o=(0.8, 0.8, 0.5), H_B_CS=veh.H_B_CS_tip)
+    wall = Wall(
+        point=(1.0, 0.0, 0.0),
+        normal=(-1.0, 0.0, 0.0),
+        friction=friction,
+        sensor=ForceSensor(noise_std=0.0),
+    )
+    H_D = se3.make_pose(xi=[1.0 + depth, 0.05, 0.0])  # desired tip beyond the wall
+    H0 = se3.make_pose(se3.rot_z(0.1), [0.45, 0.0, 0.0])  # tip 5 cm from the wall
+    sim = Simulator(
+        veh,
+        ctrl,
+        reference=H_D,
+        environment=Environment(wall=wall),
+        ideal=ideal,
+        sensing=sensing or Sensing(),
+        seed=seed,
+    )
+    return sim.run(duration, H0=H0)
+
+
+@pytest.mark.parametrize("ideal", [True, False])
+def test_contact_is_passive(ideal):
+    # The wall never returns more energy than it received: its total work input is
+    # ≥ 0 at every instant and its dissipation never decreases.
+    res = pushing(ideal)
+    acc = res.series["acc"][:, 0]
+    assert res.series["contact"][:, 0, 0].max() > 3.0  # it really pushed
+    assert np.min(acc[:, K.ACC_CWORK]) > -1e-9
+    assert np.min(np.diff(acc[:, K.ACC_CDISS])) > -1e-12
+    np.testing.assert_allclose(
+        acc[:, K.ACC_CWORK], res.series["V_wall"][:, 0] + acc[:, K.ACC_CDISS], atol=1e-6
+    )
+
+
+def test_contact_stability_inequality_54():
+    # (54): dH_cl/dt ≤ Tᵀ W_int with ideal actuation.  Integrated: H_cl(t) − H_cl(0)
+    # ≤ −(work done on the wall), with equality up to the damping term.
+    res = pushing(True)
+    s = res.series
+    H_cl = s["H_cl"][:, 0]
+    into_wall = s["acc"][:, 0, K.ACC_CWORK]
+    lhs = H_cl - H_cl[0]
+    assert np.all(lhs <= -into_wall + 1e-9)
+    np.testing.assert_allclose(lhs + into_wall, -s["acc"][:, 0, K.ACC_DAMP], atol=1e-8)
+    # the steady contact force is the spring's: K_t (x_d − x_wall) less the wall's give
+    f = s["contact"][-1, 0, 0]
+    assert f == pytest.approx(12.0 * 0.4, rel=0.02)
+
+
+def test_energy_balance_with_contact_wind_and_noise():
+    veh = Hexarotor.betax()
+    ctrl = controller(veh, K_o=(0.8, 0.8, 0.5), H_B_CS=veh.H_B_CS_tip)
+    env = Environment(
+        wall=Wall(point=(1.0, 0.0, 0.0), normal=(-1.0, 0.0, 0.0)),
+        wind=Wind(mean=(0.2, 0.4, 0.0), gust_std=0.5, correlation_time=1.0, drag_linear=0.4),
+    )
+    sens = Sensing(
+        position_noise=5e-4, attitude_noise=2e-3, gyro_noise=5e-3, velocity_noise=1e-2, latency=0.01
+    )
+    res = Simulator(
+        veh, ctrl, reference=se3.make_pose(xi=[1.5, 0, 0]), environment=env, sensing=sens, seed=11
+    ).run(10.0, H0=se3.make_pose(xi=[0.4, 0, 0]))
+    s = res.series
+    assert res.ok
+    assert abs(s["acc"][-1, 0, K.ACC_WIND]) > 1e-3
+    assert np.max(np.abs(s["balance"][:, 0])) < 1e-6
+    assert np.max(np.abs(s["balance_phys"][:, 0])) < 1e-6
+
+
+# --------------------------------------------------- runs and their ends
+def test_same_seed_same_log_bit_for_bit():
+    a = pushing(False, duration=3.0, sensing=Sensing(position_noise=1e-3, latency=0.01), seed=5)
+    b = pushing(False, duration=3.0, sensing=Sensing(position_noise=1e-3, latency=0.01), seed=5)
+    c = pushing(False, duration=3.0, sensing=Sensing(position_noise=1e-3, latency=0.01), seed=6)
+    assert a.to_pandas().equals(b.to_pandas())
+    assert not a.to_pandas().equals(c.to_pandas())
+
+
+class Destabilising:
+    """A controller protocol object that pumps energy in (negative damping)."""
+
+    def wrench(self, H_IB, T_B, H_ID):
+        W = 5.0 * T_B
+        W[:, 5] += 1.73 * 9.81
+        return W
+
+
+def test_a_diverging_run_stops_with_the_reason_and_keeps_its_log(tmp_path):
+    veh = Hexarotor.betax()
+    res = Simulator(veh, Destabilising()).run(200.0, T0=[0, 0, 0, 0.5, 0, 0])
+    assert not res.ok
+    assert "diverged" in res.reason()
+    assert res.t[-1] < 200.0
+    assert len(res.t) > 10
+    res.save(tmp_path)
+    assert (tmp_path / "log.csv").stat().st_size > 0
+
+
+def test_batched_vehicles_match_single_runs():
+    # One call for N vehicles gives each exactly what it gets alone.
+    veh = Hexarotor.betax()
+    ctrl = controller(veh)
+    rng = np.random.default_rng(2)
+    H0 = se3.make_pose(random_rotations(rng, 3) @ np.eye(3), rng.uniform(-1, 1, (3, 3)))
+    H0[:, :3, :3] = se3.so3_exp(0.3 * rng.normal(size=(3, 3)))
+    batch = Simulator(veh, ctrl, n=3, parallel=True).run(3.0, H0=H0)
+    for i in range(3):
+        one = Simulator(veh, ctrl).run(3.0, H0=H0[i])
+        np.testing.assert_array_equal(one.series["H"][:, 0], batch.series["H"][:, i])
