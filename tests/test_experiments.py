@@ -1,0 +1,121 @@
+"""The paper's two experiments (Section VII) as properties of the runs.
+
+The full scenarios (160 s and 220 s) run behind ``-m slow``; CI runs shortened
+timelines with the same vehicle, gains, wall, wind and sensing.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from phuav import limits
+from phuav.scenario import build, load_scenario
+from phuav.vehicle import Hexarotor
+
+
+def run(name, **overrides):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sc = load_scenario(name, overrides)
+        sim, H0, T0 = build(sc)
+    res = sim.run(sc.duration, H0=H0, T0=T0)
+    return res, res.to_pandas()
+
+
+def short_wall_push():
+    # approach in 5 s, then 5 cm/s into the wall (the paper: "slowly"; 1 cm/s in
+    # the full scenario), to 0.85 m past it (10.2 N demanded), hold 15 s
+    kf = [
+        {"t": 0.0, "position": [0.5, 0.0, 1.5]},
+        {"t": 6.0, "position": [1.0, 0.0, 1.5]},
+        {"t": 8.0, "position": [1.0, 0.0, 1.5]},
+        {"t": 25.0, "position": [1.85, 0.0, 1.5]},
+    ]
+    return run("wall-push", **{"reference.keyframes": kf, "duration": 40.0})
+
+
+def check_wall_push(res, df, t_hold):
+    veh = Hexarotor.betax()
+    static_limit = limits.max_push_force(veh).value
+    assert res.ok
+    hold = df["t"] >= t_hold
+    f = df["force_normal"][hold]
+    # the force plateaus near the vehicle's limit: within 10 % of the static
+    # limit (the vehicle may tilt a little and gain some), and steady (±0.3 N)
+    assert abs(f.mean() - static_limit) < 0.1 * static_limit
+    assert f.max() - f.min() < 0.6
+    assert df["force_normal"].max() < 1.15 * static_limit
+    # in contact throughout the hold, and saturated: one rotor of the pair that
+    # `limits` predicts (2 and 5) sits at its lower limit
+    assert f.min() > 5.0
+    low = [k for k in range(1, 7) if df[f"sat_low_{k}"][hold].mean() > 0.9]
+    assert low and set(low) <= {2, 5}
+    # stays stable while saturated: attitude within 15° of level
+    assert np.abs(df[["roll", "pitch", "yaw"]][hold]).max().max() < 15.0
+    # and the energy books balance through it all
+    assert np.abs(df["balance"]).max() < 1e-6
+
+
+def test_wall_push_short():
+    res, df = short_wall_push()
+    check_wall_push(res, df, t_hold=28.0)
+
+
+@pytest.mark.slow
+def test_wall_push_full():
+    res, df = run("wall-push")
+    check_wall_push(res, df, t_hold=118.0)
+
+
+def check_tilted_hover(res, df, t25, t_end, min_off):
+    assert res.ok
+    at25 = (df["t"] >= t25 + 15.0) & (df["t"] <= t_end)
+    # it holds the tilt: roll within 2° of 25°
+    assert abs(df["roll"][at25].median() - 25.0) < 2.0
+    dt = float(df["t"].iloc[1] - df["t"].iloc[0])
+    off4 = float((df["pwm_4"][at25] <= 0.0).sum() * dt)
+    assert off4 > min_off  # rotor 4 commanded to zero: it hovers on five rotors or fewer
+    drift = np.hypot(df["x"] - df["x_d"], df["y"] - df["y_d"])
+    assert drift.max() < 3.0  # drifts in the wind but is not lost
+    assert np.abs(df["balance"]).max() < 1e-6
+
+
+def test_tilted_hover_short():
+    # 0 -> 15 -> 25 deg at 10 s and 30 s, then 60 s of hovering at 25 deg
+    kf = [
+        {"t": 0.0, "position": [0.0, 0.0, 1.5], "rpy_deg": [0.0, 0.0, 0.0]},
+        {"t": 10.0, "position": [0.0, 0.0, 1.5], "rpy_deg": [15.0, 0.0, 0.0]},
+        {"t": 30.0, "position": [0.0, 0.0, 1.5], "rpy_deg": [25.0, 0.0, 0.0]},
+    ]
+    res, df = run("tilted-hover", **{"reference.keyframes": kf, "duration": 90.0})
+    check_tilted_hover(res, df, 30.0, 90.0, min_off=5.0)
+
+
+@pytest.mark.slow
+def test_tilted_hover_full():
+    res, df = run("tilted-hover")
+    check_tilted_hover(res, df, 130.0, 220.0, min_off=10.0)
+    after = df[df["t"] >= 130.0]
+    off = after["pwm_4"].to_numpy() <= 0.0
+    # rotor 4 goes to zero and later comes back on (wind drift)
+    first_off = np.argmax(off)
+    assert off.any() and (~off[first_off:]).any()
+
+
+def test_free_flight_reaches_rest():
+    res, df = run("free-flight")
+    s = res.summary()
+    assert res.ok
+    assert s["final_position_error_m"] < 1e-3
+    assert np.isfinite(s["settling_time_s"])
+    # with realistic actuation H_cl may rise only through the actuation mismatch
+    rise = np.diff(df["energy"].to_numpy())
+    dmis = np.diff(df["E_mismatch"].to_numpy())
+    assert np.all(rise <= dmis + 1e-9)
+
+
+def test_free_flight_ideal_never_gains_energy():
+    res, df = run("free-flight", ideal=True)
+    assert np.max(np.diff(df["energy"])) < 1e-9
+    assert np.abs(df["balance"]).max() < 1e-8
