@@ -21,9 +21,13 @@ $(VENV)/.installed-dev: pyproject.toml | $(BIN)/python
 
 run: $(VENV)/.installed
 	$(BIN)/phuav run wall-push --out $(OUT)/wall-push
+	$(BIN)/phuav report $(OUT)/wall-push
 
+# the report test renders pages in headless Chromium: tools/ensure-chromium
+# installs Debian's package when it is missing and we may (root with apt-get)
 test: $(VENV)/.installed-dev
 	$(BIN)/ruff check src tests benchmarks examples
+	-@sh tools/ensure-chromium
 	$(BIN)/python -m pytest -q
 
 # the long soak and Monte-Carlo runs (CI runs their short forms in `make test`)

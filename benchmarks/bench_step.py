@@ -27,7 +27,7 @@ import numba
 import numpy as np
 
 from phuav import _kernel as K
-from phuav.scenario import build, load_scenario
+from phuav.schema import build, load_scenario
 
 REPEATS = 5
 _ARGS = list(inspect.signature(K.advance_serial.py_func).parameters)

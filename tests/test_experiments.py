@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from phuav import limits
-from phuav.scenario import build, load_scenario
+from phuav.schema import build, load_scenario
 from phuav.vehicle import Hexarotor
 
 
@@ -76,7 +76,7 @@ def check_tilted_hover(res, df, t25, t_end, min_off):
     dt = float(df["t"].iloc[1] - df["t"].iloc[0])
     off4 = float((df["pwm_4"][at25] <= 0.0).sum() * dt)
     assert off4 > min_off  # rotor 4 commanded to zero: it hovers on five rotors or fewer
-    drift = np.hypot(df["x"] - df["x_d"], df["y"] - df["y_d"])
+    drift = np.hypot(df["x_cs"] - df["x_d"], df["y_cs"] - df["y_d"])
     assert drift.max() < 3.0  # drifts in the wind but is not lost
     assert np.abs(df["balance"]).max() < 1e-6
 
@@ -119,3 +119,58 @@ def test_free_flight_ideal_never_gains_energy():
     res, df = run("free-flight", ideal=True)
     assert np.max(np.diff(df["energy"])) < 1e-9
     assert np.abs(df["balance"]).max() < 1e-8
+
+
+def test_simulated_roll_limit_matches_the_static_analysis():
+    # Ramp the desired roll slowly through the limit without wind or noise: the
+    # roll at which rotor 4 (with its twin 1) first reaches idle is the static
+    # limit of `phuav limits` (the ramp is quasi-static: 0.1 °/s).
+    kf = [
+        {"t": 0.0, "position": [0.0, 0.0, 1.5], "rpy_deg": [22.0, 0.0, 0.0]},
+        {"t": 5.0, "position": [0.0, 0.0, 1.5], "rpy_deg": [22.0, 0.0, 0.0]},
+        {"t": 65.0, "position": [0.0, 0.0, 1.5], "rpy_deg": [28.0, 0.0, 0.0]},
+    ]
+    over = {
+        "reference.keyframes": kf,
+        "reference.interpolation": "linear",
+        "duration": 65.0,
+        "initial.rpy_deg": [22.0, 0.0, 0.0],
+        "environment.wind": None,
+        "sensing.position_noise": 0.0,
+        "sensing.attitude_noise": 0.0,
+        "sensing.gyro_noise": 0.0,
+        "sensing.velocity_noise": 0.0,
+        "sensing.latency": 0.0,
+    }
+    res, df = run("tilted-hover", **over)
+    first = int(np.argmax(df["sat_low_4"].to_numpy() > 0))
+    assert first > 0
+    roll_sim = df["roll"].iloc[first]
+    roll_static = np.degrees(limits.max_hover_roll(Hexarotor.betax()).value)
+    assert roll_sim == pytest.approx(roll_static, abs=0.3)
+
+
+def test_simulated_push_limit_matches_the_static_analysis():
+    # The force at which rotors 2/5 first reach idle in a slow, noise-free push is
+    # the static push limit (3 % for the vehicle's small tilt in contact).
+    kf = [
+        {"t": 0.0, "position": [0.99, 0.0, 1.5]},
+        {"t": 2.0, "position": [1.0, 0.0, 1.5]},
+        {"t": 62.0, "position": [1.9, 0.0, 1.5]},
+    ]
+    over = {
+        "reference.keyframes": kf,
+        "duration": 62.0,
+        "initial.position": [0.49, 0.0, 1.5],
+        "sensing.position_noise": 0.0,
+        "sensing.attitude_noise": 0.0,
+        "sensing.gyro_noise": 0.0,
+        "sensing.velocity_noise": 0.0,
+        "sensing.latency": 0.0,
+    }
+    res, df = run("wall-push", **over)
+    sat = (df["sat_low_2"] > 0) | (df["sat_low_5"] > 0)
+    first = int(np.argmax(sat.to_numpy()))
+    assert first > 0
+    f_static = limits.max_push_force(Hexarotor.betax()).value
+    assert df["force_normal"].iloc[first] == pytest.approx(f_static, rel=0.03)

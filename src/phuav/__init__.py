@@ -4,12 +4,55 @@ Implements Rashad, Califano, Stramigioli, "Port-Hamiltonian Passivity-Based
 Control on SE(3) of a Fully Actuated UAV for Aerial Physical Interaction
 Near-Hovering", IEEE RA-L 4(4):4378–4385, 2019 [R19].  Equation numbers (n)
 in docstrings are the paper's.
+
+Quick start::
+
+    import phuav
+    sc = phuav.scenario("wall-push", duration=60.0)
+    res = phuav.simulate(sc)
+    res.to_pandas(); res.plot(); res.save("out/wall-push")
 """
 
 from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from . import se3  # noqa: E402
+from . import se3
+from .api import scenario, simulate
+from .controller import EBPBC, AssumptionWarning, costiffness, principal_axes, stiffness
+from .environment import Environment, ForceSensor, Wall, Wind
+from .reference import Keyframe, Schedule
+from .results import Result, Status
+from .schema import Scenario, ScenarioError
+from .sensing import Sensing, Timing
+from .simulator import Simulator
+from .vehicle import Hexarotor, LinearSpeedPWM, Multirotor, Rotor
 
-__all__ = ["se3", "__version__"]
+__all__ = [
+    "__version__",
+    "se3",
+    "scenario",
+    "simulate",
+    "EBPBC",
+    "AssumptionWarning",
+    "costiffness",
+    "stiffness",
+    "principal_axes",
+    "Environment",
+    "ForceSensor",
+    "Wall",
+    "Wind",
+    "Keyframe",
+    "Schedule",
+    "Result",
+    "Status",
+    "Scenario",
+    "ScenarioError",
+    "Sensing",
+    "Timing",
+    "Simulator",
+    "Hexarotor",
+    "LinearSpeedPWM",
+    "Multirotor",
+    "Rotor",
+]

@@ -29,6 +29,13 @@ Energy integrals (columns of ``acc``), all in J:
 
 ``held`` (N, 9) carries what is held between ticks: the wind velocity in Ψ_I
 (m/s) and a user environment's body wrench (τ, f).
+
+The step allocates nothing: fixed-size temporaries are :func:`~phuav._jit.local`
+stack arrays, and what scales with the rotor count lives in one workspace
+``wk`` (:data:`WK_SIZE`, n_rotors) per vehicle and call.  Inside
+:func:`_advance_one` the arrays are :func:`~phuav._jit.borrow`-ed, so views of
+them are not reference counted (atomic updates that threads working on rows
+of the same batch array would contend for).
 """
 
 from __future__ import annotations
@@ -38,7 +45,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._jit import JIT, core
+from ._jit import JIT, borrow, core, inline_core, local
 from .controller import _damping_power, _ebpbc_wrench_into
 from .dynamics import _pdot_into, _twist_into
 from .se3 import _ad_apply, _mul4_into, _se3_exp_into
@@ -56,6 +63,11 @@ E_SIZE = 13
 ACC_DAMP, ACC_MISM, ACC_CDISS, ACC_WIND, ACC_ACT, ACC_CWORK, ACC_EXT = 0, 1, 2, 3, 4, 5, 6
 ACC_SIZE = 7
 HELD_SIZE = 9
+# rows of the per-vehicle rotor workspace ``wk`` (WK_SIZE, n_rotors): the four
+# stages' rotor accelerations, the stage's rotor speeds, and the saved speeds
+# of the two nested refinement levels (see _step_refined)
+WK_DW, WK_WS, WK_W0 = 0, 4, 5
+WK_SIZE = 7
 # status codes
 ST_OK, ST_NONFINITE, ST_UNBOUNDED = 0, 1, 2
 #: Bounds beyond which a run is declared diverged.
@@ -63,7 +75,7 @@ MAX_POSITION = 1.0e3  # m
 MAX_SPEED = 1.0e3  # m/s or rad/s
 
 
-@core
+@inline_core
 def contact_force(env, H, T, r_E, F_B, out):
     """Unilateral compliant wall at the tip, plus wind drag; body wrench in F_B.
 
@@ -147,20 +159,24 @@ def contact_force(env, H, T, r_E, F_B, out):
     out[3] = p_wind
 
 
-@core
-def _deriv(H, P, wr, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, T, dP, dwr, dacc, W):
+@inline_core
+def _deriv(H, P, wr, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, T, dP, dwr, dacc):
     """Right-hand side at one stage: body twist T, Ṗ, rotor accelerations and
-    the energy integrands.  ``W`` is scratch (6,) for the actuator wrench."""
+    the energy integrands."""
     m = veh[V_M]
-    Jinv = np.empty((3, 3))
+    Jinv = local((3, 3))
     for i in range(3):
         for j in range(3):
             Jinv[i, j] = veh[V_JINV + 3 * i + j]
     _twist_into(Jinv, m, P, T)
     n = wr.shape[0]
-    Wcl = np.zeros(6)
+    Wcl = local(6)
     if has_ctrl:
         _ebpbc_wrench_into(ctrl, H, T, HID, Wcl)
+    else:
+        for i in range(6):
+            Wcl[i] = 0.0
+    W = local(6)  # the actuator wrench
     if ideal:
         for i in range(6):
             W[i] = Wcl[i]
@@ -180,13 +196,13 @@ def _deriv(H, P, wr, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, T, d
     for i in range(6):
         p_act += T[i] * W[i]
         p_mism += T[i] * (W[i] - Wcl[i])
-    Wint = np.empty(6)
-    cinfo = np.empty(6)
+    Wint = local(6)
+    cinfo = local(6)
     cinfo[3] = held[0]
     cinfo[4] = held[1]
     cinfo[5] = held[2]
     contact_force(env, H, T, veh[V_RE : V_RE + 3], Wint, cinfo)
-    Wtot = np.empty(6)
+    Wtot = local(6)
     p_ext = 0.0
     for i in range(6):
         Wtot[i] = W[i] + Wint[i] + held[3 + i]
@@ -204,8 +220,8 @@ def _deriv(H, P, wr, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, T, d
 @core
 def _dexpinv(u, K, out):
     """out = K + ½[u, K] + (1/12)[u, [u, K]]: dexp⁻¹_{−u} truncated for order 4."""
-    b1 = np.empty(6)
-    b2 = np.empty(6)
+    b1 = local(6)
+    b2 = local(6)
     _ad_apply(u, K, b1)
     _ad_apply(u, b1, b2)
     for i in range(6):
@@ -213,30 +229,35 @@ def _dexpinv(u, K, out):
 
 
 @core
-def _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl):
-    """One RKMK4 step of length h, in place."""
+def _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, wk):
+    """One RKMK4 step of length h, in place; ``wk`` is the rotor workspace
+    (rows WK_DW .. WK_WS are used)."""
     n = wr.shape[0]
-    H0 = H.copy()
-    Hs = np.empty((4, 4))
-    E = np.empty((4, 4))
-    Ks = np.zeros((4, 6))
-    dPs = np.zeros((4, 6))
-    dws = np.zeros((4, n))
-    das = np.zeros((4, ACC_SIZE))
-    Ps = np.empty(6)
-    ws = np.empty(n)
-    T = np.empty(6)
-    u = np.zeros(6)
-    W = np.empty(6)
-    Ka = np.empty(6)
-    coef = (0.0, 0.5, 0.5, 1.0)
+    H0 = local((4, 4))
+    for i in range(4):
+        for j in range(4):
+            H0[i, j] = H[i, j]
+    Hs = local((4, 4))
+    E = local((4, 4))
+    Ks = local((4, 6))
+    dPs = local((4, 6))
+    das = local((4, ACC_SIZE))
+    Ps = local(6)
+    T = local(6)
+    u = local(6)
+    ws = wk[WK_WS]
     for s in range(4):
-        c = coef[s]
         if s == 0:
-            Hs[:, :] = H0
-            Ps[:] = P
-            ws[:] = wr
+            for i in range(4):
+                for j in range(4):
+                    Hs[i, j] = H0[i, j]
+            for i in range(6):
+                Ps[i] = P[i]
+            for k in range(n):
+                ws[k] = wr[k]
         else:
+            c = 1.0 if s == 3 else 0.5
+            dws = wk[WK_DW + s - 1]
             for i in range(6):
                 u[i] = c * h * Ks[s - 1, i]
             _se3_exp_into(u, E)
@@ -244,7 +265,7 @@ def _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, h
             for i in range(6):
                 Ps[i] = P[i] + c * h * dPs[s - 1, i]
             for k in range(n):
-                ws[k] = wr[k] + c * h * dws[s - 1, k]
+                ws[k] = wr[k] + c * h * dws[k]
         _deriv(
             Hs,
             Ps,
@@ -260,20 +281,19 @@ def _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, h
             has_ctrl,
             T,
             dPs[s],
-            dws[s],
+            wk[WK_DW + s],
             das[s],
-            W,
         )
         if s == 0:
-            Ks[0, :] = T
+            for i in range(6):
+                Ks[0, i] = T[i]
         else:
-            _dexpinv(u, T, Ka)
-            Ks[s, :] = Ka
+            _dexpinv(u, T, Ks[s])
     for i in range(6):
         u[i] = h / 6.0 * (Ks[0, i] + 2.0 * Ks[1, i] + 2.0 * Ks[2, i] + Ks[3, i])
         P[i] += h / 6.0 * (dPs[0, i] + 2.0 * dPs[1, i] + 2.0 * dPs[2, i] + dPs[3, i])
     for k in range(n):
-        wr[k] += h / 6.0 * (dws[0, k] + 2.0 * dws[1, k] + 2.0 * dws[2, k] + dws[3, k])
+        wr[k] += h / 6.0 * (wk[0, k] + 2.0 * wk[1, k] + 2.0 * wk[2, k] + wk[3, k])
     for a in range(ACC_SIZE):
         acc[a] += h / 6.0 * (das[0, a] + 2.0 * das[1, a] + 2.0 * das[2, a] + das[3, a])
     _se3_exp_into(u, E)
@@ -313,29 +333,30 @@ def _contact_substeps(env, H, P, veh, h, held):
     d = _gap(env, H, veh[V_RE : V_RE + 3])
     if d <= 0.0:
         return 1
-    Jinv = np.empty((3, 3))
+    Jinv = local((3, 3))
     for a in range(3):
         for b in range(3):
             Jinv[a, b] = veh[V_JINV + 3 * a + b]
-    T = np.empty(6)
+    T = local(6)
     _twist_into(Jinv, veh[V_M], P, T)
-    F = np.empty(6)
-    info = np.empty(6)
+    F = local(6)
+    info = local(6)
     info[3] = held[0]
     info[4] = held[1]
     info[5] = held[2]
     contact_force(env, H, T, veh[V_RE : V_RE + 3], F, info)
     # normal effective mass 1/(1/m + (r × n_B)ᵀ J⁻¹ (r × n_B)), n_B = Rᵀ n
     r = veh[V_RE : V_RE + 3]
-    nb = np.empty(3)
+    nb = local(3)
     for a in range(3):
         nb[a] = H[0, a] * env[E_WN] + H[1, a] * env[E_WN + 1] + H[2, a] * env[E_WN + 2]
-    c0 = r[1] * nb[2] - r[2] * nb[1]
-    c1 = r[2] * nb[0] - r[0] * nb[2]
-    c2 = r[0] * nb[1] - r[1] * nb[0]
+    rn = local(3)
+    rn[0] = r[1] * nb[2] - r[2] * nb[1]
+    rn[1] = r[2] * nb[0] - r[0] * nb[2]
+    rn[2] = r[0] * nb[1] - r[1] * nb[0]
     q = 0.0
     for a in range(3):
-        q += (c0 * Jinv[a, 0] + c1 * Jinv[a, 1] + c2 * Jinv[a, 2]) * (c0, c1, c2)[a]
+        q += (rn[0] * Jinv[a, 0] + rn[1] * Jinv[a, 1] + rn[2] * Jinv[a, 2]) * rn[a]
     m_n = 1.0 / (1.0 / veh[V_M] + q)
     lam = max(env[E_WC] * d / m_n, math.sqrt(env[E_WK] / m_n))
     lam_f = env[E_WMU] * info[0] / (env[E_WEPS] * veh[V_MEFF])
@@ -344,67 +365,84 @@ def _contact_substeps(env, H, P, veh, h, held):
 
 
 @core
-def _step_refined(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, depth):
+def _save(H, P, wr, acc, H0, P0, w0, a0):
+    """(H0, P0, w0, a0) = (H, P, wr, acc)."""
+    for i in range(4):
+        for j in range(4):
+            H0[i, j] = H[i, j]
+    for i in range(6):
+        P0[i] = P[i]
+    for k in range(wr.shape[0]):
+        w0[k] = wr[k]
+    for a in range(ACC_SIZE):
+        a0[a] = acc[a]
+
+
+@core
+def _step_refined(
+    H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, wk, depth
+):
     """One RKMK4 step; redone as CONTACT_REFINE substeps (each checked again,
     ``depth`` levels deep) if it crosses contact onset or release."""
     r_E = veh[V_RE : V_RE + 3]
     d0 = _gap(env, H, r_E)
-    H0 = H.copy()
-    P0 = P.copy()
-    w0 = wr.copy()
-    a0 = acc.copy()
-    _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl)
+    H0 = local((4, 4))
+    P0 = local(6)
+    a0 = local(ACC_SIZE)
+    w0 = wk[WK_W0]
+    _save(H, P, wr, acc, H0, P0, w0, a0)
+    _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, wk)
     if depth == 0 or (d0 > 0.0) == (_gap(env, H, r_E) > 0.0):
         return
-    H[:, :] = H0
-    P[:] = P0
-    wr[:] = w0
-    acc[:] = a0
+    _save(H0, P0, w0, a0, H, P, wr, acc)
     hs = h / CONTACT_REFINE
     for _ in range(CONTACT_REFINE):
         if depth == 1:
-            _rkmk4_step(H, P, wr, acc, hs, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl)
+            _rkmk4_step(
+                H, P, wr, acc, hs, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, wk
+            )
         else:
-            _step_refined1(H, P, wr, acc, hs, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl)
+            _step_refined1(
+                H, P, wr, acc, hs, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, wk
+            )
 
 
 @core
-def _step_refined1(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl):
+def _step_refined1(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, wk):
     # numba has no general recursion: the second refinement level is spelled out
     r_E = veh[V_RE : V_RE + 3]
     d0 = _gap(env, H, r_E)
-    H0 = H.copy()
-    P0 = P.copy()
-    w0 = wr.copy()
-    a0 = acc.copy()
-    _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl)
+    H0 = local((4, 4))
+    P0 = local(6)
+    a0 = local(ACC_SIZE)
+    w0 = wk[WK_W0 + 1]
+    _save(H, P, wr, acc, H0, P0, w0, a0)
+    _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, wk)
     if (d0 > 0.0) == (_gap(env, H, r_E) > 0.0):
         return
-    H[:, :] = H0
-    P[:] = P0
-    wr[:] = w0
-    acc[:] = a0
+    _save(H0, P0, w0, a0, H, P, wr, acc)
     hs = h / CONTACT_REFINE
     for _ in range(CONTACT_REFINE):
-        _rkmk4_step(H, P, wr, acc, hs, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl)
+        _rkmk4_step(H, P, wr, acc, hs, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, wk)
 
 
 @core
-def _step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl):
+def _step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, wk):
     """One physics step of length h, split where contact makes it stiff or rough.
 
     Without a wall this is one RKMK4 step.  With a wall the step is split into
     substeps that resolve the contact (:data:`CONTACT_STEP`), and a (sub)step
     that crosses contact onset or release is redone as :data:`CONTACT_REFINE`
-    substeps, twice nested (the crossing's error falls by 16⁴).
+    substeps, twice nested (the crossing's error falls by 16⁴).  ``wk`` is the
+    vehicle's rotor workspace, (WK_SIZE, n_rotors).
     """
     if env[E_WALL] < 0.5:
-        _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl)
+        _rkmk4_step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, wk)
         return
     n = _contact_substeps(env, H, P, veh, h, held)
     for _ in range(n):
         _step_refined(
-            H, P, wr, acc, h / n, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, 2
+            H, P, wr, acc, h / n, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, wk, 2
         )
 
 
@@ -422,25 +460,86 @@ def _check(H, P):
     return ST_OK
 
 
-def _advance(
-    H, P, wr, acc, veh, rot, ctrl, HID, env, held, wcmd, h, nsub, ideal, has_ctrl, status, contact
+@core
+def _advance_one(
+    H, P, wr, acc, veh, rot, ctrl, HID, env, held, wcmd, h, nsub, ideal, has_ctrl, contact, wk
 ):
-    """Advance every vehicle with status OK by ``nsub`` steps of ``h``.
+    """Advance one vehicle by ``nsub`` steps of ``h``; returns its status.
 
-    ``contact[i]`` receives (F_n, power into wall, dissipation rate, wind
-    power) at the end state, for the force sensor.
+    ``contact`` receives (F_n, power into wall, dissipation rate, wind power)
+    at the end state, for the force sensor; ``wk`` is the rotor workspace.
     """
-    N = H.shape[0]
-    for i in prange(N):
-        if status[i] != ST_OK:
-            continue
-        for _ in range(nsub):
-            _step(
+    # the caller keeps every array alive during the call: no reference counting below
+    H, P, wr, acc = borrow(H), borrow(P), borrow(wr), borrow(acc)
+    veh, rot, ctrl, HID = borrow(veh), borrow(rot), borrow(ctrl), borrow(HID)
+    env, held, wcmd = borrow(env), borrow(held), borrow(wcmd)
+    contact, wk = borrow(contact), borrow(wk)
+    st = ST_OK
+    for _ in range(nsub):
+        _step(H, P, wr, acc, h, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, wk)
+        st = _check(H, P)
+        if st != ST_OK:
+            break
+    T = local(6)
+    Jinv = local((3, 3))
+    for a in range(3):
+        for b in range(3):
+            Jinv[a, b] = veh[V_JINV + 3 * a + b]
+    _twist_into(Jinv, veh[V_M], P, T)
+    F = local(6)
+    info = local(6)
+    info[3] = held[0]
+    info[4] = held[1]
+    info[5] = held[2]
+    contact_force(env, H, T, veh[V_RE : V_RE + 3], F, info)
+    for a in range(4):
+        contact[a] = info[a]
+    return st
+
+
+def _make_advance(loop):
+    """The batch driver over vehicles, with ``loop`` = ``range`` or ``prange``.
+
+    A factory rather than one function compiled twice: numba's on-disk cache
+    keys a function by its bytecode and signature but not by ``parallel``, so
+    the serial and parallel compilations of one function would load each
+    other's machine code.  The closure's ``loop`` tells them apart.
+    """
+
+    def _advance(
+        H,
+        P,
+        wr,
+        acc,
+        veh,
+        rot,
+        ctrl,
+        HID,
+        env,
+        held,
+        wcmd,
+        h,
+        nsub,
+        ideal,
+        has_ctrl,
+        status,
+        contact,
+    ):
+        """Advance every vehicle with status OK by ``nsub`` steps of ``h``.
+
+        ``contact[i]`` receives (F_n, power into wall, dissipation rate, wind
+        power) at the end state, for the force sensor.
+        """
+        N = H.shape[0]
+        for i in loop(N):
+            if status[i] != ST_OK:
+                continue
+            wk = np.empty((WK_SIZE, wr.shape[1]))  # the one heap allocation per vehicle and call
+            status[i] = _advance_one(
                 H[i],
                 P[i],
                 wr[i],
                 acc[i],
-                h,
                 veh[i],
                 rot[i],
                 ctrl[i],
@@ -448,28 +547,16 @@ def _advance(
                 env[i],
                 held[i],
                 wcmd[i],
+                h,
+                nsub,
                 ideal,
                 has_ctrl,
+                contact[i],
+                wk,
             )
-            st = _check(H[i], P[i])
-            if st != ST_OK:
-                status[i] = st
-                break
-        T = np.empty(6)
-        Jinv = np.empty((3, 3))
-        for a in range(3):
-            for b in range(3):
-                Jinv[a, b] = veh[i, V_JINV + 3 * a + b]
-        _twist_into(Jinv, veh[i, V_M], P[i], T)
-        F = np.empty(6)
-        info = np.empty(6)
-        info[3] = held[i, 0]
-        info[4] = held[i, 1]
-        info[5] = held[i, 2]
-        contact_force(env[i], H[i], T, veh[i, V_RE : V_RE + 3], F, info)
-        for a in range(4):
-            contact[i, a] = info[a]
+
+    return _advance
 
 
-advance_serial = njit(**JIT)(_advance)
-advance_parallel = njit(parallel=True, cache=True, fastmath=False, error_model="numpy")(_advance)
+advance_serial = njit(**JIT)(_make_advance(range))
+advance_parallel = njit(parallel=True, **JIT)(_make_advance(prange))

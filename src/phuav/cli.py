@@ -46,6 +46,18 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--seed", type=int, default=None, help="override the seed")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--animate", action="store_true", help="also write a 3D animation (GIF)")
+    r.add_argument("--parquet", action="store_true", help="also write log.parquet")
+    r.add_argument("--mat", action="store_true", help="also write a MATLAB log.mat")
+
+    rep = sub.add_parser("report", help="write a self-contained HTML page of a run's folder")
+    rep.add_argument("dir", help="a folder written by `phuav run`")
+
+    from .sweep import add_sweep_arguments
+
+    add_sweep_arguments(
+        sub.add_parser("sweep", help="run N perturbed copies of a scenario (Monte Carlo)")
+    )
 
     sub.add_parser("list", help="list the built-in scenarios")
     s = sub.add_parser("show", help="print a built-in scenario's TOML, for copying")
@@ -75,7 +87,7 @@ def main(argv=None) -> int:
 
 def _dispatch(args) -> int:
     if args.cmd == "list":
-        from .scenario import builtin_names, load_scenario
+        from .schema import builtin_names, load_scenario
 
         for n in builtin_names():
             with warnings.catch_warnings():
@@ -84,12 +96,21 @@ def _dispatch(args) -> int:
             print(f"{n:16s} {sc.description}")
         return 0
     if args.cmd == "show":
-        from .scenario import builtin_text
+        from .schema import builtin_text
 
         print(builtin_text(args.name), end="")
         return 0
     if args.cmd == "limits":
         return _limits(args)
+    if args.cmd == "report":
+        from .report import write_report
+
+        print(f"wrote {write_report(args.dir)}")
+        return 0
+    if args.cmd == "sweep":
+        from .sweep import run_sweep_cli
+
+        return run_sweep_cli(args)
     return _run(args)
 
 
@@ -110,7 +131,7 @@ def _limits(args) -> int:
 
 def _run(args) -> int:
     from .plotting import save_figures
-    from .scenario import build, load_scenario
+    from .schema import build, load_scenario
 
     overrides = list(args.set)
     if args.duration is not None:
@@ -131,9 +152,13 @@ def _run(args) -> int:
     res = _run_with_progress(sim, sc, H0, T0, show)
     wall = time.perf_counter() - t0
     res.meta["scenario_name"] = sc.name
-    res.save(out, scenario=sc.model_dump(mode="json"))
+    res.save(out, scenario=sc.model_dump(mode="json"), parquet=args.parquet, mat=args.mat)
     if not args.no_plots:
         save_figures(res, out, kind=sc.name)
+    if args.animate:
+        from .animation import animate
+
+        animate(res, out / "animation.gif")
     _print_summary(res, sc, out, wall)
     return 0 if res.ok else 3
 
@@ -207,9 +232,10 @@ def _print_summary(res, sc, out, wall):
                 con.print(f"rotor {k + 1} commanded to zero PWM for {off:.1f} s")
         m = df["t"] >= 130.0
         if m.any():
+            drift = np.hypot(df["x_cs"] - df["x_d"], df["y_cs"] - df["y_d"])[m].max()
             con.print(
                 f"roll for t >= 130 s: mean {df['roll'][m].mean():.2f} deg, "
-                f"max drift {np.hypot(df['x'] - df['x_d'], df['y'] - df['y_d'])[m].max():.3f} m"
+                f"max drift {drift:.3f} m"
             )
     if sc.paper.notes:
         con.print(f"paper: {sc.paper.notes}")
@@ -218,7 +244,10 @@ def _print_summary(res, sc, out, wall):
         + ("" if not (out / "overview.png").exists() else " and figures")
     )
     if not res.ok:
-        con.print(f"[red]run diverged: {res.reason()}[/red]")
+        con.print(
+            f"[red]run diverged: {res.reason()}[/red]; the log up to that point is in {out}. "
+            "Check the gains, the controller's mass and the thrust limits (`phuav limits`)."
+        )
 
 
 def _fmt(x, unit):

@@ -29,7 +29,7 @@ import warnings
 import numpy as np
 
 from . import se3
-from ._jit import core, gufunc
+from ._jit import core, gufunc, inline_core, local
 from .se3 import _AdT_apply, _inv_into, _mul4_into
 
 __all__ = ["EBPBC", "costiffness", "stiffness", "principal_axes", "AssumptionWarning"]
@@ -46,98 +46,107 @@ class AssumptionWarning(UserWarning):
 
 # ------------------------------------------------------------------ cores
 @core
-def _unpack(c, off, n):
-    """Contiguous n×n copy of the row-major block c[off : off + n²]."""
-    A = np.empty((n, n))
+def _unpack_into(c, off, A):
+    """A (n×n) = the row-major block c[off : off + n²]."""
+    n = A.shape[0]
     for i in range(n):
         for j in range(n):
             A[i, j] = c[off + n * i + j]
-    return A
 
 
 @core
-def _mm3(A, B):
-    C = np.empty((3, 3))
+def _mm3_into(A, B, C):
+    """C = A B (3×3; C may not alias A or B)."""
     for i in range(3):
         for j in range(3):
             C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
-    return C
 
 
 @core
-def _mv3(A, x):
-    y = np.empty(3)
+def _mv3_into(A, x, y):
+    """y = A x (3×3; y may not alias x)."""
     for i in range(3):
         y[i] = A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2]
-    return y
 
 
 @core
-def _mtv3(A, x):
-    y = np.empty(3)
+def _mtv3_into(A, x, y):
+    """y = Aᵀ x (3×3; y may not alias x)."""
     for i in range(3):
         y[i] = A[0, i] * x[0] + A[1, i] * x[1] + A[2, i] * x[2]
-    return y
 
 
-@core
+@inline_core
 def _error_pose(c, H_IB, H_ID, H_DCS):
     """H^D_CS = (H^I_D)⁻¹ H^I_B H^B_CS (Section V-A)."""
-    Hdi = np.empty((4, 4))
-    tmp = np.empty((4, 4))
+    Hdi = local((4, 4))
+    tmp = local((4, 4))
+    H_BCS = local((4, 4))
     _inv_into(H_ID, Hdi)
     _mul4_into(Hdi, H_IB, tmp)
-    _mul4_into(tmp, _unpack(c, C_HCS, 4), H_DCS)
+    _unpack_into(c, C_HCS, H_BCS)
+    _mul4_into(tmp, H_BCS, H_DCS)
 
 
-@core
+@inline_core
 def _spring_wrench_cs(c, R, xi, W):
     """W^CS_p = (τ_p, f_p) of (37)–(38) at R = R^D_CS, ξ = ξ^D_CS."""
-    Kt = _unpack(c, C_KT, 3)
-    Gt = _unpack(c, C_GT, 3)
-    Go = _unpack(c, C_GO, 3)
+    Kt = local((3, 3))
+    G = local((3, 3))
+    A = local((3, 3))
+    _unpack_into(c, C_KT, Kt)
     # τ_o = −2 vee sk(G_o R) (42)
-    A = _mm3(Go, R)
+    _unpack_into(c, C_GO, G)
+    _mm3_into(G, R, A)
     t0 = -(A[2, 1] - A[1, 2])
     t1 = -(A[0, 2] - A[2, 0])
     t2 = -(A[1, 0] - A[0, 1])
     # τ_t2 = −vee sk(G_t Rᵀ ξ̃ ξ̃ R) (45); Rᵀ ξ̃ ξ̃ R = (Rᵀξ)~²
-    y = _mtv3(R, xi)
-    Y2 = np.empty((3, 3))
+    y = local(3)
+    _mtv3_into(R, xi, y)
+    Y2 = local((3, 3))
     yy = y[0] * y[0] + y[1] * y[1] + y[2] * y[2]
     for i in range(3):
         for j in range(3):
             Y2[i, j] = y[i] * y[j]
         Y2[i, i] -= yy
-    B = _mm3(Gt, Y2)
-    W[0] = t0 - 0.5 * (B[2, 1] - B[1, 2])
-    W[1] = t1 - 0.5 * (B[0, 2] - B[2, 0])
-    W[2] = t2 - 0.5 * (B[1, 0] - B[0, 1])
+    _unpack_into(c, C_GT, G)
+    _mm3_into(G, Y2, A)
+    W[0] = t0 - 0.5 * (A[2, 1] - A[1, 2])
+    W[1] = t1 - 0.5 * (A[0, 2] - A[2, 0])
+    W[2] = t2 - 0.5 * (A[1, 0] - A[0, 1])
     # f_p = −½ (Rᵀ K_t ξ + K_t Rᵀ ξ) (43), (46)
-    a = _mtv3(R, _mv3(Kt, xi))
-    b = _mv3(Kt, y)
+    k = local(3)
+    a = local(3)
+    b = local(3)
+    _mv3_into(Kt, xi, k)
+    _mtv3_into(R, k, a)
+    _mv3_into(Kt, y, b)
     for i in range(3):
         W[3 + i] = -0.5 * (a[i] + b[i])
 
 
-@core
+@inline_core
 def _ebpbc_wrench_into(c, H_IB, T, H_ID, out):
     """Body control wrench W^B_c (τ, f) of (36)–(40) for one vehicle."""
-    H_DCS = np.empty((4, 4))
+    H_DCS = local((4, 4))
     _error_pose(c, H_IB, H_ID, H_DCS)
     R = H_DCS[:3, :3]
     xi = H_DCS[:3, 3]
-    Wcs = np.empty(6)
+    Wcs = local(6)
     _spring_wrench_cs(c, R, xi, Wcs)
     # gravity compensation (39), (47): f_grv = −m Rᵀ R^D_I g ẑ; R^D_I ẑ = row 3 of R^I_D
     mg = c[C_M] * c[C_G]
-    gD = np.empty(3)
+    gD = local(3)
     gD[0] = H_ID[2, 0] * mg
     gD[1] = H_ID[2, 1] * mg
     gD[2] = H_ID[2, 2] * mg
-    fg = _mtv3(R, gD)
-    H_CSB = np.empty((4, 4))
-    _inv_into(_unpack(c, C_HCS, 4), H_CSB)
+    fg = local(3)
+    _mtv3_into(R, gD, fg)
+    H_BCS = local((4, 4))
+    H_CSB = local((4, 4))
+    _unpack_into(c, C_HCS, H_BCS)
+    _inv_into(H_BCS, H_CSB)
     # τ_grv = ξ^CS_B × f_grv, with f_grv = −fg
     x0 = H_CSB[0, 3]
     x1 = H_CSB[1, 3]
@@ -159,14 +168,18 @@ def _ebpbc_wrench_into(c, H_IB, T, H_ID, out):
 @core
 def _ebpbc_potential(c, H_IB, H_ID):
     """Elastic potential H_p of (33) at the error pose."""
-    H_DCS = np.empty((4, 4))
+    H_DCS = local((4, 4))
     _error_pose(c, H_IB, H_ID, H_DCS)
     R = H_DCS[:3, :3]
     xi = H_DCS[:3, 3]
-    Kt = _unpack(c, C_KT, 3)
-    Rtx = _mtv3(R, xi)
-    a = _mv3(Kt, xi)
-    b = _mv3(Kt, Rtx)
+    Kt = local((3, 3))
+    _unpack_into(c, C_KT, Kt)
+    Rtx = local(3)
+    a = local(3)
+    b = local(3)
+    _mtv3_into(R, xi, Rtx)
+    _mv3_into(Kt, xi, a)
+    _mv3_into(Kt, Rtx, b)
     e = 0.25 * (xi[0] * a[0] + xi[1] * a[1] + xi[2] * a[2])
     e += 0.25 * (Rtx[0] * b[0] + Rtx[1] * b[1] + Rtx[2] * b[2])
     for i in range(3):
@@ -175,7 +188,7 @@ def _ebpbc_potential(c, H_IB, H_ID):
     return e
 
 
-@core
+@inline_core
 def _damping_power(c, T):
     """Tᵀ K_d T, the power dissipated by damping injection (40), (51)."""
     s = 0.0

@@ -68,7 +68,7 @@ def plot_fig7(result, vehicle: int = 0):
     a2.legend(fontsize=8)
     a2.grid(alpha=0.3)
     for c, col in zip("xyz", ["C0", "C1", "C2"]):
-        a3.plot(df["t"], df[c], color=col, lw=1.2, label=c)
+        a3.plot(df["t"], df[f"{c}_cs"], color=col, lw=1.2, label=c)
         a3.plot(df["t"], df[f"{c}_d"], color=col, lw=0.8, ls="--")
     a3.set_ylabel("Position [m]")
     a3.set_xlabel("Time [s]")
@@ -112,9 +112,9 @@ def plot_overview(result, vehicle: int = 0):
     n = result.meta.get("n_rotors", 6)
     fig, ax = _figure(5, 2.0)
     for c, col in zip("xyz", ["C0", "C1", "C2"]):
-        ax[0].plot(df["t"], df[c], color=col, lw=1.2, label=c)
+        ax[0].plot(df["t"], df[f"{c}_cs"], color=col, lw=1.2, label=c)
         ax[0].plot(df["t"], df[f"{c}_d"], color=col, lw=0.8, ls="--")
-    ax[0].set_ylabel("Position [m]")
+    ax[0].set_ylabel("Ψ_CS position [m]")
     ax[0].legend(fontsize=8, ncol=3)
     for c, col in zip(["roll", "pitch", "yaw"], ["C0", "C1", "C2"]):
         ax[1].plot(df["t"], df[c], color=col, lw=1.2, label=c)

@@ -55,18 +55,24 @@ class Schedule:
             raise ValueError("reference keyframes must be finite")
 
     def _interp(self, t, y):
+        t = np.asarray(t, dtype=np.float64)
         if self.interpolation == "step":
-            i = np.searchsorted(self._t, t, side="right") - 1
-            return y[max(i, 0)]
-        return np.array([np.interp(t, self._t, y[:, j]) for j in range(y.shape[1])])
+            i = np.maximum(np.searchsorted(self._t, t, side="right") - 1, 0)
+            return y[i]
+        return np.stack([np.interp(t, self._t, y[:, j]) for j in range(y.shape[1])], axis=-1)
 
-    def position(self, t: float) -> np.ndarray:
+    def position(self, t) -> np.ndarray:
+        """Desired position (m) at time(s) t, (..., 3)."""
         return self._interp(t, self._p)
 
-    def rpy(self, t: float) -> np.ndarray:
-        """Desired (roll, pitch, yaw) in rad."""
+    def rpy(self, t) -> np.ndarray:
+        """Desired (roll, pitch, yaw) in rad at time(s) t, (..., 3)."""
         return self._interp(t, self._a)
 
+    def poses(self, t) -> np.ndarray:
+        """H^I_D at an array of times, (..., 4, 4)."""
+        a = self.rpy(t)
+        return se3.make_pose(se3.rpy_to_R(a[..., 0], a[..., 1], a[..., 2]), self.position(t))
+
     def __call__(self, t: float) -> np.ndarray:
-        r, p, y = self.rpy(t)
-        return se3.make_pose(se3.rpy_to_R(r, p, y), self.position(t))
+        return self.poses(t)

@@ -91,6 +91,10 @@ class Result:
                 - s["E_ref"]
             )
             s["balance"] = bal - bal[:1]
+        if controllers is not None:
+            # the set-point is that of the centre of stiffness (the tip in interaction)
+            H_B_CS = np.stack([c.H_B_CS for c in controllers])
+            s["H_CS"] = np.einsum("knij,njl->knil", s["H"], H_B_CS)
         lim = (
             np.stack([v.thrust_min for v in vehicles]),
             np.stack([v.thrust_max for v in vehicles]),
@@ -136,6 +140,7 @@ class Result:
         H = s["H"][:, i]
         rpy = np.degrees(se3.R_to_rpy(H[:, :3, :3]))
         HD = s["HID"][:, i]
+        Hc = s["H_CS"][:, i] if "H_CS" in s else H
         rpy_d = np.degrees(se3.R_to_rpy(HD[:, :3, :3]))
         vI = np.einsum("kij,kj->ki", H[:, :3, :3], s["T"][:, i, 3:])
         cols = {
@@ -152,6 +157,9 @@ class Result:
             "wx": s["T"][:, i, 0],
             "wy": s["T"][:, i, 1],
             "wz": s["T"][:, i, 2],
+            "x_cs": Hc[:, 0, 3],
+            "y_cs": Hc[:, 1, 3],
+            "z_cs": Hc[:, 2, 3],
             "x_d": HD[:, 0, 3],
             "y_d": HD[:, 1, 3],
             "z_d": HD[:, 2, 3],
@@ -197,13 +205,15 @@ class Result:
     def summary(self, vehicle: int = 0, *, pos_tol: float = 0.05, att_tol_deg: float = 2.0) -> dict:
         """Headline numbers of one vehicle's run.
 
-        Settling time: the first time after which the position error stays
+        Errors are those of the centre of stiffness Ψ_CS against the set-point
+        Ψ_D (the body in motion control, the tip in interaction).  Settling
+        time: the first time after which the position error stays
         below ``pos_tol`` (m) and the attitude error below ``att_tol_deg``.
         """
         s = self.series
         i = vehicle
         t = s["t"]
-        H = s["H"][:, i]
+        H = s["H_CS"][:, i] if "H_CS" in s else s["H"][:, i]
         HD = s["HID"][:, i]
         e_pos = np.linalg.norm(H[:, :3, 3] - HD[:, :3, 3], axis=-1)
         Re = np.swapaxes(HD[:, :3, :3], -1, -2) @ H[:, :3, :3]
@@ -233,13 +243,35 @@ class Result:
         return out
 
     # ------------------------------------------------------------ files
-    def save(self, directory, *, vehicle: int = 0, scenario: dict | None = None) -> Path:
-        """Write ``log.csv`` and ``metadata.json`` (scenario, seed, version)."""
+    def save(
+        self,
+        directory,
+        *,
+        vehicle: int = 0,
+        scenario: dict | None = None,
+        parquet: bool = False,
+        mat: bool = False,
+    ) -> Path:
+        """Write ``log.csv`` and ``metadata.json`` (scenario, seed, version).
+
+        ``parquet=True`` adds ``log.parquet`` (exact float64 columns);
+        ``mat=True`` adds ``log.mat`` (MATLAB, one variable per column plus
+        ``columns``).  The same seed writes the same files, byte for byte.
+        """
         from . import __version__
 
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        self.to_pandas(vehicle).to_csv(d / "log.csv", index=False, float_format="%.9g")
+        df = self.to_pandas(vehicle)
+        df.to_csv(d / "log.csv", index=False, float_format="%.12g")
+        if parquet:
+            df.to_parquet(d / "log.parquet", index=False)
+        if mat:
+            from scipy.io import savemat
+
+            data = {c: df[c].to_numpy() for c in df.columns}
+            data["columns"] = np.array(list(df.columns), dtype=object)
+            savemat(d / "log.mat", data, do_compression=True)
         meta = dict(self.meta)
         meta.update(
             phuav_version=__version__,

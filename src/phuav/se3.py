@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from ._jit import _D4, _D6, core, gufunc
+from ._jit import _D4, _D6, core, gufunc, inline_core, local
 
 __all__ = [
     "hat",
@@ -162,7 +162,7 @@ def _so3_log_into(R, w):
 
 
 # ----------------------------------------------------------------- 4x4 cores
-@core
+@inline_core
 def _se3_exp_into(T, H):
     """exp(T̃) = [[R, V v], [0, 1]], V = I + B ω̃ + C ω̃²."""
     w = T[:3]
@@ -385,8 +385,10 @@ def _g_Ad(H, d6, out):
 
 @gufunc(["void(f8[:], f8[:,:])"], "(n)->(n,n)")
 def _g_ad(T, out):
-    e = np.zeros(6)
-    col = np.empty(6)
+    e = local(6)
+    col = local(6)
+    for j in range(6):
+        e[j] = 0.0
     for j in range(6):
         e[j] = 1.0
         _ad_apply(T, e, col)

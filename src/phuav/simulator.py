@@ -38,6 +38,7 @@ from . import se3
 from .controller import C_M, C_SIZE, EBPBC, _g_wrench
 from .controller import _g_potential as _g_Hp
 from .environment import Environment, GustState, SensorState
+from .reference import Schedule
 from .results import Result
 from .sensing import Estimator, Sensing, Timing
 from .vehicle import Multirotor, allocate
@@ -144,6 +145,16 @@ class Simulator:
         r = np.asarray(r, dtype=np.float64)
         return np.broadcast_to(r, (self.N, 4, 4))
 
+    def _references(self, times: np.ndarray):
+        """Set-points at every tick, (K, 4, 4) or (K, N, 4, 4), when cheaply known."""
+        r = self.reference
+        if isinstance(r, Schedule):
+            return r.poses(times)
+        if not callable(r):
+            R = se3.check_pose(np.asarray(r, dtype=np.float64), "reference")
+            return np.broadcast_to(R, (len(times),) + R.shape)
+        return None
+
     def run(
         self,
         duration: float,
@@ -178,6 +189,7 @@ class Simulator:
             g = self._pbc[0].g if self._pbc else 9.81
         veh[:, K.V_G] = g
         I6 = np.stack([v.inertia for v in self.vehicles])
+        I6inv = np.linalg.inv(I6)
         P = np.einsum("nij,nj->ni", I6, T0)
         am = self.vehicles if self.allocation_model is None else [self.allocation_model] * N
         M_true = np.stack([v.allocation_matrix for v in self.vehicles])
@@ -209,25 +221,37 @@ class Simulator:
         advance = K.advance_parallel if parallel else K.advance_serial
         E_ref = np.zeros(N)
         HID_prev = None
-        log = _Log()
+        times = np.arange(n_ticks + 1) * dt_c
+        refs = self._references(times)
+        if refs is not None:
+            moved = np.zeros(n_ticks + 1, dtype=bool)
+            moved[1:] = np.any(refs[1:] != refs[:-1], axis=tuple(range(1, refs.ndim)))
+        log = _Log(n_ticks // log_every + 2)
         fail_t = np.full(N, np.nan)
         t = 0.0
         for k in range(n_ticks + 1):
-            t = k * dt_c
-            T = np.einsum("nij,nj->ni", np.linalg.inv(I6), P)
-            HID = np.array(self._reference(t))
-            if HID_prev is not None and has_ctrl and not np.array_equal(HID, HID_prev):
+            t = times[k]
+            T = np.einsum("nij,nj->ni", I6inv, P)
+            if refs is not None:
+                HID = np.array(np.broadcast_to(refs[k], (N, 4, 4)))
+                changed = bool(moved[k])
+            else:
+                HID = np.array(self._reference(t))
+                changed = HID_prev is not None and not np.array_equal(HID, HID_prev)
+            if changed and has_ctrl:
                 E_ref += _g_Hp(ctrl, H, HID) - _g_Hp(ctrl, H, HID_prev)
             HID_prev = HID
-            Hm, Tm = est.measure(H, T)
-            if has_ctrl:
-                W_des = _g_wrench(ctrl, Hm, Tm, HID)
-            else:
-                W_des = np.asarray(self.controller.wrench(Hm, Tm, HID), dtype=np.float64)
-                if W_des.shape != (N, 6):
-                    W_des = np.broadcast_to(W_des, (N, 6))
             if self.ideal:
                 W_des = _g_wrench(ctrl, H, T, HID)
+            else:
+                Hm, Tm = est.measure(H, T)
+                if has_ctrl:
+                    W_des = _g_wrench(ctrl, Hm, Tm, HID)
+                else:
+                    W_des = np.asarray(self.controller.wrench(Hm, Tm, HID), dtype=np.float64)
+                    if W_des.shape != (N, 6):
+                        W_des = np.broadcast_to(W_des, (N, 6))
+            if self.ideal:
                 lam_u = np.einsum("nij,nj->ni", Mp, W_des)
                 lam_cmd = lam_u
                 dW = np.zeros((N, 6))
@@ -341,20 +365,28 @@ class Simulator:
 
 
 class _Log:
-    """Time-major log: each field stacks to (K, N, ...)."""
+    """Preallocated time-major log: each field is (K, N, ...)."""
 
-    def __init__(self):
-        self.rows: dict[str, list] = {}
-        self.t: list[float] = []
+    def __init__(self, capacity: int):
+        self.cap = capacity
+        self.k = 0
+        self.data: dict[str, np.ndarray] = {}
+        self.t = np.empty(capacity)
 
     def append(self, t, **arrays):
-        self.t.append(t)
-        for k, v in arrays.items():
-            self.rows.setdefault(k, []).append(np.array(v, copy=True))
+        k = self.k
+        for name, v in arrays.items():
+            a = self.data.get(name)
+            if a is None:
+                v = np.asarray(v)
+                a = self.data[name] = np.empty((self.cap,) + v.shape, dtype=v.dtype)
+            a[k] = v
+        self.t[k] = t
+        self.k += 1
 
     def finish(self) -> dict:
-        out = {k: np.stack(v) for k, v in self.rows.items()}
-        out["t"] = np.asarray(self.t)
+        out = {name: a[: self.k] for name, a in self.data.items()}
+        out["t"] = self.t[: self.k].copy()
         return out
 
 

@@ -103,7 +103,9 @@ class KeyframeCfg(_Model):
 
 
 class ReferenceCfg(_Model):
-    interpolation: Literal["linear", "step"] = "linear"
+    interpolation: Literal["linear", "step"] = Field(
+        "linear", description="between keyframes: 'linear' ramps or 'step' (held until the next)"
+    )
     keyframes: list[KeyframeCfg] = Field(
         default_factory=lambda: [KeyframeCfg(t=0.0, position=[0.0, 0.0, 0.0])]
     )
@@ -154,16 +156,16 @@ class TimingCfg(_Model):
 class PaperCfg(_Model):
     """What the paper reports for this experiment, for the run's printout."""
 
-    notes: str = ""
+    notes: str = Field("", description="what the paper reports, printed after the run")
 
 
 class Scenario(_Model):
     """A complete, validated experiment."""
 
-    name: str = "custom"
-    description: str = ""
+    name: str = Field("custom", description="scenario name (output folder out/NAME)")
+    description: str = Field("", description="one line shown by `phuav list`")
     duration: float = Field(20.0, gt=0, description="s")
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, description="seeds every random stream (gusts, sensor noise)")
     ideal: bool = Field(False, description="continuous control law, no motor lag, no limits")
     vehicle: VehicleCfg = Field(default_factory=VehicleCfg)
     controller: ControllerCfg = Field(default_factory=ControllerCfg)

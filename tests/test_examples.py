@@ -1,0 +1,42 @@
+"""Every script in examples/ runs to completion.
+
+Each ``examples/*.py`` (found by glob, so a new example is picked up without
+editing this file) is run in a fresh interpreter with ``--out`` pointing into
+``tmp_path``; it must exit with status 0 and write something there.  The
+examples check their own claims (energy balances closing, predictions met) with
+``assert``, so exit 0 means those held too.  Each takes a few seconds once
+numba's kernels are in the on-disk cache; the timeout allows for compiling
+them first.
+"""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = sorted((Path(__file__).resolve().parent.parent / "examples").glob("*.py"))
+TIMEOUT_S = 300
+
+
+def test_there_are_examples():
+    assert EXAMPLES, "no examples/*.py found"
+
+
+@pytest.mark.parametrize("script", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+def test_example_runs(script, tmp_path):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.run(
+        [sys.executable, str(script), "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT_S,
+        env=env,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, (
+        f"{script.name} exited with {proc.returncode}\n"
+        f"--- stdout ---\n{proc.stdout[-4000:]}\n--- stderr ---\n{proc.stderr[-4000:]}"
+    )
+    assert any(tmp_path.iterdir()), f"{script.name} wrote nothing into --out"
