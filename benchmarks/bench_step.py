@@ -151,8 +151,9 @@ def table(head, rows, left=2):
     w = [max(len(r[i]) for r in cells) for i in range(len(head))]
     cells.insert(1, ["-" * x for x in w])
     for r in cells:
-        print("  ".join(c.ljust(x) if i < left else c.rjust(x) for i, (c, x) in
-                        enumerate(zip(r, w))))
+        print(
+            "  ".join(c.ljust(x) if i < left else c.rjust(x) for i, (c, x) in enumerate(zip(r, w)))
+        )
     print()
 
 
@@ -170,20 +171,38 @@ def section_single():
             sim.run(3 * sim.timing.control_dt, H0=H0, T0=T0)
         for nsub in (1000, 10, 1):
             t, steps = time_kernel(K.advance_serial, spy.args, spy.snap, nsub)
-            rows.append([mode, f"kernel only, {steps // nsub} call(s)", nsub, rate(steps / t),
-                         f"{t / steps * 1e6:.2f}", "100", "-"])
+            rows.append(
+                [
+                    mode,
+                    f"kernel only, {steps // nsub} call(s)",
+                    nsub,
+                    rate(steps / t),
+                    f"{t / steps * 1e6:.2f}",
+                    "100",
+                    "-",
+                ]
+            )
         for cr in (100.0, 10.0):
             sim, H0, T0 = make_sim(ideal=ideal, control_rate=cr)
             total, tk, ticks = time_run(sim, H0, T0, 2.0)
             steps = ticks * sim.timing.substeps
-            rows.append([mode, f"Simulator.run, {cr:g} Hz, 2 s", sim.timing.substeps,
-                         rate(steps / total), f"{total / steps * 1e6:.2f}",
-                         f"{100 * tk / total:.0f}", f"{(total - tk) / ticks * 1e6:.0f}"])
+            rows.append(
+                [
+                    mode,
+                    f"Simulator.run, {cr:g} Hz, 2 s",
+                    sim.timing.substeps,
+                    rate(steps / total),
+                    f"{total / steps * 1e6:.2f}",
+                    f"{100 * tk / total:.0f}",
+                    f"{(total - tk) / ticks * 1e6:.0f}",
+                ]
+            )
         al = allocations(K.advance_serial, spy.args, spy.snap) or (math.nan, "?")
-        notes.append(f"{mode}: {al[0]:.0f} NRT heap allocations per physics step "
-                     f"(+{al[1]} per kernel call, N = 1)")
-    table(["mode", "measurement", "substeps", "steps/s", "us/step", "kernel %",
-           "Py us/tick"], rows)
+        notes.append(
+            f"{mode}: {al[0]:.0f} NRT heap allocations per physics step "
+            f"(+{al[1]} per kernel call, N = 1)"
+        )
+    table(["mode", "measurement", "substeps", "steps/s", "us/step", "kernel %", "Py us/tick"], rows)
     ns = probe(numba.njit(_spin), 1, 1_000_000, alloc=True) * 1e3
     print("\n".join("  " + n for n in notes))
     print(f"  one np.empty(6) + free inside numba: {ns:.0f} ns\n")
@@ -200,15 +219,40 @@ def section_batch():
             vs = N * ticks * sim.timing.substeps
             speed = "" if serial_rate is None else f"{(vs / tk) / serial_rate:.2f}x"
             serial_rate = vs / tk
-            rows.append([N, "parallel" if par else "serial", f"{dur:g} s", ticks, rate(vs / total),
-                         rate(vs / tk), speed, f"{100 * tk / total:.0f}",
-                         f"{(total - tk) / ticks * 1e3:.2f}"])
-    table(["N", "kernel", "sim time", "ticks", "veh-steps/s run", "veh-steps/s kernel",
-           "par/ser", "kernel %", "Py ms/tick"], rows)
+            rows.append(
+                [
+                    N,
+                    "parallel" if par else "serial",
+                    f"{dur:g} s",
+                    ticks,
+                    rate(vs / total),
+                    rate(vs / tk),
+                    speed,
+                    f"{100 * tk / total:.0f}",
+                    f"{(total - tk) / ticks * 1e3:.2f}",
+                ]
+            )
+    table(
+        [
+            "N",
+            "kernel",
+            "sim time",
+            "ticks",
+            "veh-steps/s run",
+            "veh-steps/s kernel",
+            "par/ser",
+            "kernel %",
+            "Py ms/tick",
+        ],
+        rows,
+    )
     speedup = probe(numba.njit(_spin), 1000, 20000) / probe(
-        numba.njit(parallel=True)(_spin), 1000, 20000)
-    print(f"  numba threading layer: {numba.threading_layer()}, {numba.get_num_threads()} threads; "
-          f"a trivially parallel numba loop: parallel/serial speed = {speedup:.2f}x\n")
+        numba.njit(parallel=True)(_spin), 1000, 20000
+    )
+    print(
+        f"  numba threading layer: {numba.threading_layer()}, {numba.get_num_threads()} threads; "
+        f"a trivially parallel numba loop: parallel/serial speed = {speedup:.2f}x\n"
+    )
 
 
 def section_cli():
@@ -221,23 +265,28 @@ def section_cli():
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba-cache"))
         args = ["run", "free-flight", "--duration", "60", "--no-plots", "--out", f"{tmp}/out"]
         imports = [sys.executable, "-c", "import phuav.scenario, phuav.simulator, phuav.plotting"]
-        for label, c in (("first run (empty numba cache)", cmd + args),
-                         ("second run (cache warm)", cmd + args),
-                         ("imports of the run path only (warm)", imports)):
+        for label, c in (
+            ("first run (empty numba cache)", cmd + args),
+            ("second run (cache warm)", cmd + args),
+            ("imports of the run path only (warm)", imports),
+        ):
             t0 = time.perf_counter()
             p = subprocess.run(c, env=env, capture_output=True, text=True)
             wall = time.perf_counter() - t0
             m = re.search(r"wall-clock\D*([\d.]+) s", p.stdout)
-            rows.append([label, f"{wall:.2f}", f"{float(m.group(1)):.2f}" if m else "-",
-                         p.returncode])
+            rows.append(
+                [label, f"{wall:.2f}", f"{float(m.group(1)):.2f}" if m else "-", p.returncode]
+            )
     table(["process", "wall s", "in sim.run s", "exit"], rows, left=1)
 
 
 def main():
     print("phuav simulator benchmark")
     print(f"  platform: {platform.platform()}  ({platform.processor() or platform.machine()})")
-    print(f"  python {platform.python_version()}, CPUs: {os.cpu_count()}, "
-          f"numpy {np.__version__}, numba {numba.__version__}\n")
+    print(
+        f"  python {platform.python_version()}, CPUs: {os.cpu_count()}, "
+        f"numpy {np.__version__}, numba {numba.__version__}\n"
+    )
     t0 = time.perf_counter()
     section_single()
     section_batch()

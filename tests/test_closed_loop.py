@@ -86,6 +86,12 @@ def test_realistic_energy_balance_closes_with_saturation_noise_and_latency():
     assert res.ok
     assert np.any(s["sat_lo"][:, 0])  # the rotors did saturate
     assert abs(s["acc"][-1, 0, K.ACC_MISM]) > 1e-3  # and ΔW did work
+    # the clipping's own share ∫ Tᵀ ΔW_c is reported apart (Remark 3); it is zero
+    # (to round-off of M M⁻¹ W − W) in a run that never saturates
+    assert abs(s["acc"][-1, 0, K.ACC_SAT]) > 1e-4
+    calm = Simulator(veh, ctrl).run(2.0, H0=se3.make_pose(xi=[0.05, 0.0, 0.0]))
+    assert not calm.series["sat_lo"].any()
+    assert abs(calm.series["acc"][-1, 0, K.ACC_SAT]) < 1e-12
     # Each noisy command excites a motor transient (τ_m = 18 ms); RK4's error on
     # it is (h/τ_m)⁴-small but adds up: ~1e-5 J over 15 s at h = 1 ms, 2e-6 of
     # H_cl(0).  That it is truncation error shows in its h⁴ scaling.
@@ -291,3 +297,31 @@ def test_batched_vehicles_match_single_runs():
     for i in range(3):
         one = Simulator(veh, ctrl).run(3.0, H0=H0[i])
         np.testing.assert_array_equal(one.series["H"][:, 0], batch.series["H"][:, i])
+
+
+def test_summary_recording_gives_the_full_logs_numbers():
+    # record="summary" keeps no time series but the same headline numbers, energy
+    # balance included, computed tick by tick by the same RunStats.
+    veh = Hexarotor.betax()
+    ctrl = controller(veh, K_o=(0.8, 0.8, 0.5), H_B_CS=veh.H_B_CS_tip)
+    env = Environment(wall=Wall(point=(1.0, 0.0, 0.0), normal=(-1.0, 0.0, 0.0)))
+    rng = np.random.default_rng(4)
+    H0 = se3.make_pose(se3.so3_exp(0.2 * rng.normal(size=(3, 3))), [[0.4, 0, 0]] * 3)
+    kw = dict(
+        reference=se3.make_pose(xi=[1.3, 0, 0]),
+        environment=env,
+        n=3,
+        sensing=Sensing(position_noise=1e-3),
+        seed=1,
+    )
+    full = Simulator(veh, ctrl, **kw).run(6.0, H0=H0)
+    summ = Simulator(veh, ctrl, **kw).run(6.0, H0=H0, record="summary")
+    assert summ.series["H"].shape[0] == 2
+    for i in range(3):
+        a, b = full.summary(i), summ.summary(i)
+        assert a.keys() == b.keys()
+        for key in a:
+            if key == "reason":
+                assert a[key] == b[key]
+            else:
+                np.testing.assert_allclose(b[key], a[key], rtol=1e-9, atol=1e-12, err_msg=key)

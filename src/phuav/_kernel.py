@@ -24,11 +24,13 @@ Energy integrals (columns of ``acc``), all in J:
 ``ACC_WIND``   ∫ Tᵀ W_wind dt, work done by the wind on the vehicle;
 ``ACC_ACT``    ∫ Tᵀ W_act dt, work done by the rotors;
 ``ACC_CWORK``  ∫ (power into the wall) dt;
+``ACC_SAT``    ∫ Tᵀ ΔW_c dt, the part of ``ACC_MISM`` due to the allocation's
+               clipping alone, ΔW_c = M λ − W_des held over the tick (Remark 3);
 ``ACC_EXT``    ∫ Tᵀ W_ext dt, work of a user environment's wrench, held
                between controller ticks.
 
-``held`` (N, 9) carries what is held between ticks: the wind velocity in Ψ_I
-(m/s) and a user environment's body wrench (τ, f).
+``held`` (N, 15) carries what is held between ticks: the wind velocity in Ψ_I
+(m/s), a user environment's body wrench (τ, f), and the allocation's ΔW_c.
 
 The step allocates nothing: fixed-size temporaries are :func:`~phuav._jit.local`
 stack arrays, and what scales with the rotor count lives in one workspace
@@ -60,9 +62,9 @@ R_SIZE = 8
 E_WALL, E_WP, E_WN, E_WK, E_WC, E_WMU, E_WEPS, E_DLIN, E_DQUAD = 0, 1, 4, 7, 8, 9, 10, 11, 12
 E_SIZE = 13
 # energy accumulators
-ACC_DAMP, ACC_MISM, ACC_CDISS, ACC_WIND, ACC_ACT, ACC_CWORK, ACC_EXT = 0, 1, 2, 3, 4, 5, 6
-ACC_SIZE = 7
-HELD_SIZE = 9
+ACC_DAMP, ACC_MISM, ACC_CDISS, ACC_WIND, ACC_ACT, ACC_CWORK, ACC_EXT, ACC_SAT = range(8)
+ACC_SIZE = 8
+HELD_SIZE = 15
 # rows of the per-vehicle rotor workspace ``wk`` (WK_SIZE, n_rotors): the four
 # stages' rotor accelerations, the stage's rotor speeds, and the saved speeds
 # of the two nested refinement levels (see _step_refined)
@@ -204,9 +206,11 @@ def _deriv(H, P, wr, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, T, d
     contact_force(env, H, T, veh[V_RE : V_RE + 3], Wint, cinfo)
     Wtot = local(6)
     p_ext = 0.0
+    p_sat = 0.0
     for i in range(6):
         Wtot[i] = W[i] + Wint[i] + held[3 + i]
         p_ext += T[i] * held[3 + i]
+        p_sat += T[i] * held[9 + i]
     _pdot_into(m, veh[V_G], H, P, T, Wtot, dP)
     dacc[ACC_DAMP] = _damping_power(ctrl, T) if has_ctrl else 0.0
     dacc[ACC_MISM] = p_mism if has_ctrl else 0.0
@@ -215,6 +219,7 @@ def _deriv(H, P, wr, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, T, d
     dacc[ACC_ACT] = p_act
     dacc[ACC_CWORK] = cinfo[1]
     dacc[ACC_EXT] = p_ext
+    dacc[ACC_SAT] = p_sat
 
 
 @core

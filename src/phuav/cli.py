@@ -234,8 +234,7 @@ def _print_summary(res, sc, out, wall):
         if m.any():
             drift = np.hypot(df["x_cs"] - df["x_d"], df["y_cs"] - df["y_d"])[m].max()
             con.print(
-                f"roll for t >= 130 s: mean {df['roll'][m].mean():.2f} deg, "
-                f"max drift {drift:.3f} m"
+                f"roll for t >= 130 s: mean {df['roll'][m].mean():.2f} deg, max drift {drift:.3f} m"
             )
     if sc.paper.notes:
         con.print(f"paper: {sc.paper.notes}")

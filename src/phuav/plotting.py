@@ -87,6 +87,7 @@ def plot_energy(result, vehicle: int = 0):
     for name, label in [
         ("E_damp", "∫ Tᵀ K_d T"),
         ("E_mismatch", "∫ Tᵀ ΔW (actuation)"),
+        ("E_saturation", "∫ Tᵀ ΔW_c (clipping)"),
         ("V_wall", "wall storage"),
         ("E_contact", "contact dissipation"),
         ("E_wind", "wind work"),

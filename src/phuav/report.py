@@ -70,6 +70,7 @@ _COLUMNS = [
         "∫ Tᵀ (W_act − W_cl) dt: work of the difference between the rotors' wrench and the "
         "continuous law at the true state (ΔW_c from saturation, hold, motor lag, sensing) [J]",
     ),
+    (r"E_saturation", "∫ Tᵀ ΔW_c dt: the part of E_mismatch due to the allocation's clipping [J]"),
     (r"E_contact", "energy dissipated by the contact (damping and friction) [J]"),
     (r"E_wind", "work done by the wind [J]"),
     (r"E_ext", "work done by other external wrenches [J]"),

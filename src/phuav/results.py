@@ -49,52 +49,28 @@ class Result:
     fail_time: np.ndarray
     meta: dict = field(default_factory=dict)
     rotor_limits: tuple | None = None
+    stats: RunStats | None = None
 
     # ------------------------------------------------------------ build
     @classmethod
     def from_series(
-        cls, s, *, status, fail_time, vehicles, controllers, wall, potential, m_hat, g, meta
+        cls,
+        s,
+        *,
+        status,
+        fail_time,
+        vehicles,
+        controllers,
+        wall,
+        potential,
+        m_hat,
+        g,
+        meta,
+        stats=None,
+        balance0=None,
     ):
-        I6 = np.stack([v.inertia for v in vehicles])
-        Iinv = np.linalg.inv(I6)
-        T = np.einsum("nij,knj->kni", Iinv, s["P"])
-        s["E_kin"] = 0.5 * np.einsum("kni,kni->kn", s["P"], T)
-        m = np.array([v.mass for v in vehicles])
-        z = s["H"][..., 2, 3]
-        s["H_phys"] = s["E_kin"] + m * g * z
-        acc = s["acc"]
-        V = np.zeros_like(z)
-        if wall is not None:
-            r_E = np.stack([v.H_B_E[:3, 3] for v in vehicles])
-            p_tip = s["H"][..., :3, 3] + np.einsum("knij,nj->kni", s["H"][..., :3, :3], r_E)
-            V = wall.storage(wall.penetration(p_tip))
-        s["V_wall"] = V
-        bal_phys = (
-            s["H_phys"]
-            - acc[..., K.ACC_ACT]
-            - acc[..., K.ACC_WIND]
-            - acc[..., K.ACC_EXT]
-            + acc[..., K.ACC_CWORK]
-        )
-        s["balance_phys"] = bal_phys - bal_phys[:1]
-        if potential is not None:
-            s["H_p"] = potential
-            s["H_cl"] = s["E_kin"] + potential + (m - m_hat) * g * z
-            bal = (
-                s["H_cl"]
-                + V
-                + acc[..., K.ACC_DAMP]
-                + acc[..., K.ACC_CDISS]
-                - acc[..., K.ACC_WIND]
-                - acc[..., K.ACC_MISM]
-                - acc[..., K.ACC_EXT]
-                - s["E_ref"]
-            )
-            s["balance"] = bal - bal[:1]
-        if controllers is not None:
-            # the set-point is that of the centre of stiffness (the tip in interaction)
-            H_B_CS = np.stack([c.H_B_CS for c in controllers])
-            s["H_CS"] = np.einsum("knij,njl->knil", s["H"], H_B_CS)
+        consts = energy_constants(vehicles, controllers, wall, m_hat, g)
+        s.update(derive_energies(s, consts, potential, balance0))
         lim = (
             np.stack([v.thrust_min for v in vehicles]),
             np.stack([v.thrust_max for v in vehicles]),
@@ -102,7 +78,7 @@ class Result:
         meta = dict(meta)
         meta["vehicle"] = vehicles[0].name
         meta["n_rotors"] = vehicles[0].n_rotors
-        return cls(s, status, fail_time, meta, lim)
+        return cls(s, status, fail_time, meta, lim, stats)
 
     # ------------------------------------------------------------ status
     @property
@@ -193,6 +169,7 @@ class Result:
         acc = s["acc"][:, i]
         cols["E_damp"] = acc[:, K.ACC_DAMP]
         cols["E_mismatch"] = acc[:, K.ACC_MISM]
+        cols["E_saturation"] = acc[:, K.ACC_SAT]
         cols["E_contact"] = acc[:, K.ACC_CDISS]
         cols["E_wind"] = acc[:, K.ACC_WIND]
         cols["E_ext"] = acc[:, K.ACC_EXT]
@@ -202,45 +179,16 @@ class Result:
         cols["balance_phys"] = s["balance_phys"][:, i]
         return pd.DataFrame(cols)
 
-    def summary(self, vehicle: int = 0, *, pos_tol: float = 0.05, att_tol_deg: float = 2.0) -> dict:
-        """Headline numbers of one vehicle's run.
+    def summary(self, vehicle: int = 0) -> dict:
+        """Headline numbers of one vehicle's run (see :class:`RunStats`).
 
         Errors are those of the centre of stiffness Ψ_CS against the set-point
-        Ψ_D (the body in motion control, the tip in interaction).  Settling
-        time: the first time after which the position error stays
-        below ``pos_tol`` (m) and the attitude error below ``att_tol_deg``.
+        Ψ_D (the body in motion control, the tip in interaction).
         """
-        s = self.series
-        i = vehicle
-        t = s["t"]
-        H = s["H_CS"][:, i] if "H_CS" in s else s["H"][:, i]
-        HD = s["HID"][:, i]
-        e_pos = np.linalg.norm(H[:, :3, 3] - HD[:, :3, 3], axis=-1)
-        Re = np.swapaxes(HD[:, :3, :3], -1, -2) @ H[:, :3, :3]
-        e_att = np.degrees(np.linalg.norm(se3.so3_log(Re), axis=-1))
-        bad = (e_pos > pos_tol) | (e_att > att_tol_deg)
-        if not bad.any():
-            settle = 0.0
-        elif bad[-1]:
-            settle = float("nan")
-        else:
-            settle = float(t[np.nonzero(bad)[0][-1] + 1])
-        dt = np.diff(t, append=t[-1])
-        sat = (s["sat_lo"][:, i] | s["sat_hi"][:, i]) * dt[:, None]
-        out = {
-            "reason": self.reason(i),
-            "settling_time_s": settle,
-            "max_position_error_m": float(e_pos.max()),
-            "final_position_error_m": float(e_pos[-1]),
-            "max_attitude_error_deg": float(e_att.max()),
-            "max_force_normal_N": float(s["contact"][:, i, 0].max()),
-            "time_saturated_s": [float(x) for x in sat.sum(axis=0)],
-        }
-        if "balance" in s:
-            scale = max(1.0, float(np.max(np.abs(s["H_cl"][:, i]))))
-            out["energy_balance_residual_J"] = float(np.max(np.abs(s["balance"][:, i])))
-            out["energy_balance_relative"] = out["energy_balance_residual_J"] / scale
-        return out
+        st = self.stats
+        if st is None:
+            st = RunStats.of_series(self.series)
+        return st.summary(vehicle, self.reason(vehicle))
 
     # ------------------------------------------------------------ files
     def save(
@@ -295,3 +243,164 @@ def _json_default(o):
     if isinstance(o, (np.floating, np.integer)):
         return o.item()
     return str(o)
+
+
+def energy_constants(vehicles, controllers, wall, m_hat, g) -> dict:
+    """Per-vehicle constants of :func:`derive_energies`, gathered once."""
+    return {
+        "I6inv": np.linalg.inv(np.stack([v.inertia for v in vehicles])),
+        "m": np.array([v.mass for v in vehicles]),
+        "r_E": np.stack([v.H_B_E[:3, 3] for v in vehicles]),
+        "H_B_CS": None if controllers is None else np.stack([c.H_B_CS for c in controllers]),
+        "m_hat": m_hat,
+        "g": g,
+        "wall": wall,
+    }
+
+
+def derive_energies(s, c, potential, balance0=None) -> dict:
+    """Energies and balances of logged samples (leading axis K, then N).
+
+    ``c`` holds the constants of :func:`energy_constants`.  ``balance`` is the
+    closed-loop balance of the simulator's docstring and ``balance_phys`` the
+    physical one, both relative to their value at t = 0 (``balance0`` gives
+    those initial values when the samples do not start there).
+    """
+    out = {}
+    T = np.einsum("nij,knj->kni", c["I6inv"], s["P"])
+    out["E_kin"] = 0.5 * np.einsum("kni,kni->kn", s["P"], T)
+    m, g, wall = c["m"], c["g"], c["wall"]
+    z = s["H"][..., 2, 3]
+    out["H_phys"] = out["E_kin"] + m * g * z
+    acc = s["acc"]
+    V = np.zeros_like(z)
+    if wall is not None:
+        p_tip = s["H"][..., :3, 3] + np.einsum("knij,nj->kni", s["H"][..., :3, :3], c["r_E"])
+        V = wall.storage(wall.penetration(p_tip))
+    out["V_wall"] = V
+    bal_phys = (
+        out["H_phys"]
+        - acc[..., K.ACC_ACT]
+        - acc[..., K.ACC_WIND]
+        - acc[..., K.ACC_EXT]
+        + acc[..., K.ACC_CWORK]
+    )
+    b0 = balance0 or {}
+    out["balance_phys"] = bal_phys - b0.get("balance_phys", bal_phys[:1])
+    if potential is not None:
+        out["H_p"] = potential
+        out["H_cl"] = out["E_kin"] + potential + (m - c["m_hat"]) * g * z
+        bal = (
+            out["H_cl"]
+            + V
+            + acc[..., K.ACC_DAMP]
+            + acc[..., K.ACC_CDISS]
+            - acc[..., K.ACC_WIND]
+            - acc[..., K.ACC_MISM]
+            - acc[..., K.ACC_EXT]
+            - s["E_ref"]
+        )
+        out["balance"] = bal - b0.get("balance", bal[:1])
+    if c["H_B_CS"] is not None:
+        # the set-point is that of the centre of stiffness (the tip in interaction)
+        out["H_CS"] = np.einsum("knij,njl->knil", s["H"], c["H_B_CS"])
+    return out
+
+
+class RunStats:
+    """Running headline numbers of N runs, updated with blocks of samples.
+
+    One implementation serves both a full log (one update with all samples)
+    and a run that keeps no log (an update per tick, ``record="summary"``).
+    Settling time: the first sample time after which the position error stays
+    below :attr:`POS_TOL` (m) and the attitude error below :attr:`ATT_TOL_DEG`.
+    """
+
+    POS_TOL = 0.05
+    ATT_TOL_DEG = 2.0
+
+    def __init__(self, n: int, n_rotors: int):
+        self.max_pos = np.zeros(n)
+        self.final_pos = np.zeros(n)
+        self.max_att = np.zeros(n)
+        self.final_att = np.zeros(n)
+        self.max_force = np.zeros(n)
+        self.final_force = np.zeros(n)
+        self.sat_time = np.zeros((n, n_rotors))
+        self.last_bad = np.full(n, -np.inf)  # time of the last bad sample
+        self.final_bad = np.zeros(n, dtype=bool)
+        self.any_bad = np.zeros(n, dtype=bool)
+        self.t_last = 0.0
+        self.max_balance = np.full(n, np.nan)
+        self.max_H_cl = np.full(n, np.nan)
+        self.dt = np.nan
+
+    def update(self, t, H_CS, HID, force, sat, dt, balance=None, H_cl=None):
+        """Fold in samples: t (K,), poses (K, N, 4, 4), force (K, N), sat (K, N, n)."""
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        e_pos = np.linalg.norm(H_CS[..., :3, 3] - HID[..., :3, 3], axis=-1)
+        Re = np.swapaxes(HID[..., :3, :3], -1, -2) @ H_CS[..., :3, :3]
+        e_att = np.degrees(np.linalg.norm(se3.so3_log(Re), axis=-1))
+        self.max_pos = np.maximum(self.max_pos, e_pos.max(axis=0))
+        self.max_att = np.maximum(self.max_att, e_att.max(axis=0))
+        self.max_force = np.maximum(self.max_force, force.max(axis=0))
+        self.final_pos, self.final_att, self.final_force = e_pos[-1], e_att[-1], force[-1]
+        w = np.broadcast_to(dt, t.shape)
+        self.sat_time += np.einsum("kni,k->ni", sat.astype(np.float64), w)
+        bad = (e_pos > self.POS_TOL) | (e_att > self.ATT_TOL_DEG)
+        tb = np.where(bad, t[:, None], -np.inf).max(axis=0)
+        self.last_bad = np.maximum(self.last_bad, tb)
+        self.any_bad |= bad.any(axis=0)
+        self.final_bad = bad[-1]
+        self.t_last = float(t[-1])
+        self.dt = float(np.mean(dt)) if np.size(dt) else self.dt
+        if balance is not None:
+            mb = np.abs(balance).max(axis=0)
+            self.max_balance = np.fmax(self.max_balance, mb)
+            self.max_H_cl = np.fmax(self.max_H_cl, np.abs(H_cl).max(axis=0))
+
+    @classmethod
+    def of_series(cls, s) -> RunStats:
+        t = s["t"]
+        N, n = s["sat_lo"].shape[1:]
+        st = cls(N, n)
+        dt = np.diff(t, append=t[-1])
+        H = s["H_CS"] if "H_CS" in s else s["H"]
+        st.update(
+            t,
+            H,
+            s["HID"],
+            s["contact"][..., 0],
+            s["sat_lo"] | s["sat_hi"],
+            dt,
+            s.get("balance"),
+            s.get("H_cl"),
+        )
+        st.dt = float(t[1] - t[0]) if len(t) > 1 else np.nan
+        return st
+
+    def settling_time(self, i: int) -> float:
+        if not self.any_bad[i]:
+            return 0.0
+        if self.final_bad[i]:
+            return float("nan")
+        return float(self.last_bad[i] + self.dt)
+
+    def summary(self, i: int, reason: str) -> dict:
+        out = {
+            "reason": reason,
+            "settling_time_s": self.settling_time(i),
+            "max_position_error_m": float(self.max_pos[i]),
+            "final_position_error_m": float(self.final_pos[i]),
+            "max_attitude_error_deg": float(self.max_att[i]),
+            "final_attitude_error_deg": float(self.final_att[i]),
+            "max_force_normal_N": float(self.max_force[i]),
+            "final_force_normal_N": float(self.final_force[i]),
+            "time_saturated_s": [float(x) for x in self.sat_time[i]],
+        }
+        if np.isfinite(self.max_balance[i]):
+            out["energy_balance_residual_J"] = float(self.max_balance[i])
+            out["energy_balance_relative"] = float(self.max_balance[i]) / max(
+                1.0, float(self.max_H_cl[i])
+            )
+        return out

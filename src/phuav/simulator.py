@@ -39,7 +39,7 @@ from .controller import C_M, C_SIZE, EBPBC, _g_wrench
 from .controller import _g_potential as _g_Hp
 from .environment import Environment, GustState, SensorState
 from .reference import Schedule
-from .results import Result
+from .results import Result, RunStats, derive_energies, energy_constants
 from .sensing import Estimator, Sensing, Timing
 from .vehicle import Multirotor, allocate
 
@@ -163,14 +163,24 @@ class Simulator:
         T0=None,
         progress: Callable[[float], None] | None = None,
         log_every: int = 1,
+        record: str = "full",
     ) -> Result:
         """Simulate ``duration`` seconds from pose H0 (N or 1, 4, 4) and twist T0.
+
+        ``record="full"`` logs every ``log_every``-th controller tick;
+        ``record="summary"`` logs only the first and last ticks and keeps the
+        headline numbers (:class:`~phuav.results.RunStats`, energy balance
+        included) tick by tick, so that large batches fit in memory.
 
         Returns a :class:`Result`; a run whose state diverges stops at once
         with the reason and keeps what it logged.
         """
         if not (np.isfinite(duration) and duration > 0):
             raise ValueError(f"duration must be a positive number of seconds; got {duration}")
+        if record not in ("full", "summary"):
+            raise ValueError(f"record must be 'full' or 'summary'; got {record!r}")
+        if int(log_every) < 1:
+            raise ValueError(f"log_every must be a whole number >= 1; got {log_every}")
         N = self.N
         tm = self.timing
         dt_c = tm.control_dt
@@ -226,7 +236,11 @@ class Simulator:
         if refs is not None:
             moved = np.zeros(n_ticks + 1, dtype=bool)
             moved[1:] = np.any(refs[1:] != refs[:-1], axis=tuple(range(1, refs.ndim)))
-        log = _Log(n_ticks // log_every + 2)
+        summary_only = record == "summary"
+        log = _Log(2 if summary_only else n_ticks // log_every + 2)
+        consts = energy_constants(self.vehicles, self._pbc, wall, m_hat, g)
+        stats = RunStats(N, rot.shape[1]) if summary_only else None
+        balance0 = None
         fail_t = np.full(N, np.nan)
         t = 0.0
         for k in range(n_ticks + 1):
@@ -291,9 +305,30 @@ class Simulator:
             pwm_cmd = pwm.percent(w_cmd, om_idle, om_max)
             held[:, :3] = gust.velocity()
             if ext is not None:
-                held[:, 3:] = np.broadcast_to(ext.wrench(t, H, T), (N, 6))
+                held[:, 3:9] = np.broadcast_to(ext.wrench(t, H, T), (N, 6))
+            held[:, 9:15] = dW
             f_meas = fsensor.read(contact[:, 0])
-            if k % log_every == 0 or k == n_ticks:
+            last = k == n_ticks or not np.any(status == K.ST_OK)
+            if summary_only:
+                blk = {"H": H[None], "P": P[None], "acc": acc[None], "E_ref": E_ref[None]}
+                pot = _g_Hp(ctrl, H, HID)[None] if has_ctrl else None
+                if balance0 is None:  # the raw balances at t = 0 are the reference
+                    raw = derive_energies(blk, consts, pot, {"balance": 0.0, "balance_phys": 0.0})
+                    balance0 = {key: raw[key] for key in ("balance", "balance_phys") if key in raw}
+                d = derive_energies(blk, consts, pot, balance0)
+                ok_now = (status == K.ST_OK)[None]
+                stats.update(
+                    t,
+                    d.get("H_CS", blk["H"]),
+                    HID[None],
+                    contact[None, :, 0],
+                    (sat_lo | sat_hi)[None] & ok_now[..., None],
+                    0.0 if last else dt_c,
+                    d.get("balance"),
+                    d.get("H_cl"),
+                )
+                stats.dt = dt_c
+            if (k == 0 or last) if summary_only else (k % log_every == 0 or k == n_ticks):
                 log.append(
                     t=t,
                     H=H,
@@ -346,6 +381,8 @@ class Simulator:
             pot = _g_Hp(ctrl[None], series["H"], series["HID"])
         return Result.from_series(
             series,
+            stats=stats,
+            balance0=balance0,
             status=status,
             fail_time=fail_t,
             vehicles=self.vehicles,

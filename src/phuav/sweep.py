@@ -546,13 +546,9 @@ def _scenario_path(job: _Job) -> str:
 
 
 def _outcome(res) -> dict:
-    from . import se3
-
     s = res.summary()
     st = res.status_of(0)
-    H = res.series["H"][-1, 0]
-    HD = res.series["HID"][-1, 0]
-    att = float(np.degrees(np.linalg.norm(se3.so3_log(HD[:3, :3].T @ H[:3, :3]))))
+    att = s["final_attitude_error_deg"]
     sat = s["time_saturated_s"]
     finished = st.name == "FINISHED"
     pos = s["final_position_error_m"]
@@ -594,7 +590,7 @@ def _run_one(job: _Job, i: int) -> dict:
             sc = load_scenario(_scenario_path(job), job.overrides_for(sim_seed, ov))
             row["sim_seed"] = sc.seed
             sim, H0, T0 = build(sc)
-            res = sim.run(sc.duration, H0=H0, T0=T0)
+            res = sim.run(sc.duration, H0=H0, T0=T0, record="summary")
     except ScenarioError as e:
         row.update(converged=False, status="invalid", reason=str(e).splitlines()[0])
     except (ValueError, ArithmeticError) as e:  # a numerical failure of this perturbed run
