@@ -165,8 +165,10 @@ def _pid_alive(pid: int) -> bool:
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
 def test_an_interrupted_sweep_resumes_to_the_uninterrupted_table(tmp_path, sig):
-    n, out = 40, tmp_path / "cut"
-    args = [*PHUAV, "sweep", "free-flight", "--n", str(n), "--duration", "4", "--seed", "7"]
+    # enough work (80 runs of 10 s) that the signal lands well before the end even
+    # on a fast machine: the kernel does a 10 s free flight in ~50 ms
+    n, out = 80, tmp_path / "cut"
+    args = [*PHUAV, "sweep", "free-flight", "--n", str(n), "--duration", "10", "--seed", "7"]
     args += ["--vary", "vehicle.mass=1.6:1.9", "--vary", "controller.K_t=scale:0.9:1.1"]
     args += ["--chunk", "2", "--workers", "2", "--quiet", "--no-plot", "--out", str(out)]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -212,9 +214,9 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_table(tmp_path, sig):
         n,
         ["vehicle.mass=1.6:1.9", "controller.K_t=scale:0.9:1.1"],
         seed=7,
-        duration=4.0,
+        duration=10.0,
         out=tmp_path / "whole",
-        workers=1,
+        workers=2,
         progress=False,
         plot=False,
     )
