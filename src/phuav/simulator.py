@@ -247,8 +247,9 @@ class Simulator:
             t = times[k]
             T = np.einsum("nij,nj->ni", I6inv, P)
             if refs is not None:
-                HID = np.array(np.broadcast_to(refs[k], (N, 4, 4)))
                 changed = bool(moved[k])
+                if HID_prev is None or changed:  # else the held set-point object is reused
+                    HID = np.array(np.broadcast_to(refs[k], (N, 4, 4)))
             else:
                 HID = np.array(self._reference(t))
                 changed = HID_prev is not None and not np.array_equal(HID, HID_prev)
