@@ -19,7 +19,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from phuav.sweep import DaskMissingError, parse_vary, run_sweep
+from phuav.sweep import PAUSE_ENV, DaskMissingError, parse_vary, run_sweep
 
 #: the paper's K_o has equal co-stiffnesses (Assumption 1): expected, not the subject here
 pytestmark = pytest.mark.filterwarnings("ignore::phuav.controller.AssumptionWarning")
@@ -165,16 +165,19 @@ def _pid_alive(pid: int) -> bool:
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
 def test_an_interrupted_sweep_resumes_to_the_uninterrupted_table(tmp_path, sig):
-    # enough work (80 runs of 10 s) that the signal lands well before the end even
-    # on a fast machine: the kernel does a 10 s free flight in ~50 ms
-    n, out = 80, tmp_path / "cut"
-    args = [*PHUAV, "sweep", "free-flight", "--n", str(n), "--duration", "10", "--seed", "7"]
+    # The sweep is told (PAUSE_ENV) to wait after saving 3 parts: the real signal
+    # then lands at a known point, however fast or loaded the machine is.
+    n, out = 40, tmp_path / "cut"
+    args = [*PHUAV, "sweep", "free-flight", "--n", str(n), "--duration", "4", "--seed", "7"]
     args += ["--vary", "vehicle.mass=1.6:1.9", "--vary", "controller.K_t=scale:0.9:1.1"]
     args += ["--chunk", "2", "--workers", "2", "--quiet", "--no-plot", "--out", str(out)]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    env = {**os.environ, PAUSE_ENV: "3"}
+    proc = subprocess.Popen(
+        args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
     try:
         deadline = time.monotonic() + 120
-        while n_parts(out) == 0:
+        while n_parts(out) < 3:
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, "no part file appeared"
             time.sleep(0.005)
@@ -185,7 +188,7 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_table(tmp_path, sig):
             proc.kill()
             proc.wait()
     cut = n_parts(out)
-    assert 1 <= cut < n // 2, "the sweep should have been stopped part-way"
+    assert cut == 3, "the sweep should have been stopped after its third part"
     assert not (out / "results.parquet").exists()
     before = pd.concat(pd.read_parquet(p) for p in (out / "parts").glob("chunk-*.parquet"))
     if sig == signal.SIGINT:
@@ -214,7 +217,7 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_table(tmp_path, sig):
         n,
         ["vehicle.mass=1.6:1.9", "controller.K_t=scale:0.9:1.1"],
         seed=7,
-        duration=10.0,
+        duration=4.0,
         out=tmp_path / "whole",
         workers=2,
         progress=False,

@@ -625,6 +625,9 @@ def _worker_init() -> None:
 
 
 # ================================================================== files
+#: Environment variable of the tests' fault injection (see ``run_sweep``).
+PAUSE_ENV = "PHUAV_SWEEP_PAUSE_AFTER_PARTS"
+
 _FIRST = ["run_id", "sim_seed"]
 _OUTCOMES = [
     "converged",
@@ -1005,13 +1008,21 @@ def run_sweep(
         show = progress and sys.stderr.isatty()
         bar = _Bar(show, f"{base.name} sweep", n, len(done))
         lock = threading.Lock()
+        # Fault injection for the interruption tests: after writing this many
+        # parts the parent waits (interruptibly), so a signal sent then finds an
+        # exact number of parts saved however fast or loaded the machine is.
+        pause_after = int(os.environ.get(PAUSE_ENV, "0") or 0)
+        written = 0
 
         def on_done(rows):
-            nonlocal executed
+            nonlocal executed, written
             with lock:
                 _write_part(parts, rows, inputs)
                 executed += len(rows)
+                written += 1
                 bar.advance(len(rows))
+            if pause_after and written == pause_after:
+                time.sleep(300)
 
         try:
             if scheduler is None:
