@@ -39,7 +39,7 @@ lint: $(VENV)/.installed-dev
 	$(BIN)/ruff format --check src tests benchmarks examples
 
 bench: $(VENV)/.installed-dev
-	$(BIN)/python benchmarks/bench_step.py
+	$(BIN)/python benchmarks/bench_all.py
 
 # numba caches compiled kernels next to the sources; a cache compiled against an
 # older version of a module it calls is not invalidated by numba: clean it.

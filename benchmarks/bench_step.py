@@ -264,7 +264,7 @@ def section_cli():
         # a fresh numba cache, so the first run compiles everything as on a new install
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba-cache"))
         args = ["run", "free-flight", "--duration", "60", "--no-plots", "--out", f"{tmp}/out"]
-        imports = [sys.executable, "-c", "import phuav.scenario, phuav.simulator, phuav.plotting"]
+        imports = [sys.executable, "-c", "import phuav.schema, phuav.simulator, phuav.plotting"]
         for label, c in (
             ("first run (empty numba cache)", cmd + args),
             ("second run (cache warm)", cmd + args),

@@ -74,7 +74,6 @@ WK_SIZE = 7
 ST_OK, ST_NONFINITE, ST_UNBOUNDED = 0, 1, 2
 #: Bounds beyond which a run is declared diverged.
 MAX_POSITION = 1.0e3  # m
-MAX_SPEED = 1.0e3  # m/s or rad/s
 
 
 @inline_core

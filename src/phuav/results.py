@@ -12,7 +12,7 @@ import numpy as np
 from . import _kernel as K
 from . import se3
 
-__all__ = ["Result", "Status"]
+__all__ = ["Result", "RunStats", "Status", "derive_energies", "energy_constants"]
 
 
 class Status(enum.Enum):

@@ -21,7 +21,9 @@ Energy bookkeeping (J), checked by the tests: for an EB-PBC controller ::
 with ``H_cl = ½ Pᵀ I⁻¹ P + H_p + (m − m̂) g z`` (the last term is zero unless
 the controller's mass m̂ differs from the vehicle's), ``E_ref`` the energy
 injected by moving the set-point (H_p jumps at the ticks where Ψ_D moves), and
-the others the kernel's integrals (:mod:`phuav._kernel`).  For any controller
+the others the kernel's integrals (:mod:`phuav._kernel`); ``E_mismatch``
+holds all of ∫ Tᵀ (W_act − W_cl) dt, and its part due to the allocation's
+clipping alone, ∫ Tᵀ ΔW_c dt, is reported as ``E_saturation``.  For any controller
 the physical balance ``H − E_act − E_wind − E_ext + E_wall_work = const``
 holds too.
 """

@@ -781,12 +781,16 @@ def _execute_local(job, chunks, workers, on_done, on_start) -> None:
     except BaseException:
         for f in futures:
             f.cancel()
-        # stop the chunks in flight now rather than waiting for them
-        for p in list((getattr(ex, "_processes", None) or {}).values()):
+        # stop the chunks in flight now rather than waiting for them; a pool whose
+        # workers were terminated can deadlock in shutdown(wait=True), so do not wait
+        procs = list((getattr(ex, "_processes", None) or {}).values())
+        for p in procs:
             p.terminate()
+        for p in procs:
+            p.join(timeout=5)
+        ex.shutdown(wait=False, cancel_futures=True)
         raise
-    finally:
-        ex.shutdown(wait=True, cancel_futures=True)
+    ex.shutdown(wait=True)
 
 
 def _check_dask() -> None:

@@ -1,0 +1,666 @@
+"""phuav's speed and scale on this machine, in one table (``make bench``).
+
+``python benchmarks/bench_all.py`` measures, in one run, and prints one table with the
+machine it ran on (and writes it to ``benchmarks/RESULTS.md``):
+
+1. one vehicle: physics steps/s of the compiled kernel alone and of ``Simulator.run`` at
+   the real 100 Hz controller rate, in free flight (``free-flight``) and pushing a wall
+   (``wall-push``: its wall, sensing noise, latency and force sensor, started in contact
+   with the tip set-point held 0.5 m inside the wall, a steady ~6 N push);
+2. batches: vehicle-steps/s of one ``Simulator(..., n=N, parallel=True).run(...,
+   record="summary")`` call, the whole call (setup, Python per-tick work: estimator,
+   EB-PBC law, allocation, summary statistics; and the kernel) and the kernel alone;
+3. memory per vehicle at N = 100,000 (and 10,000): peak RSS growth of a fresh process
+   (``resource.getrusage``), next to the ``nbytes`` of the arrays the kernel is given;
+4. the whole-process wall time of ``phuav run free-flight --duration 60 --no-plots``
+   (numba cache warm, and cold: an empty ``NUMBA_CACHE_DIR``) against RotorPy's 60 s
+   hover step response (``benchmarks/rotorpy_hover.py``, rotorpy 3.0.0 in its own venv,
+   ``benchmarks/.rotorpy-venv``, created with ``python3 -m venv`` and pip on first use);
+5. sweep throughput: runs/s of ``run_sweep("free-flight", ...)`` with 2 local worker
+   processes and on a loopback Dask ``LocalCluster`` with 2 single-threaded workers.
+
+Asserts nothing.  Figures are medians of the repeats given in the table, after a warm-up
+(compile or load numba's cache).  The kernel is timed on the arrays ``Simulator.run``
+packs: a spy stands in for ``phuav._kernel.advance_*`` during a run and times each call.
+"Py/tick" is the run's time between its first and last kernel call, less the kernel, per
+controller tick; "setup" is the time before the first kernel call (packing the batch).
+``--quick`` is a smoke test (small N, one repeat, no cold run) and writes no RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import datetime
+import gc
+import io
+import json
+import logging
+import os
+import platform
+import re
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numba
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_step import KernelSpy, time_kernel  # noqa: E402
+
+from phuav import _kernel as K  # noqa: E402
+from phuav.schema import build, load_scenario  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+ROTORPY = "rotorpy==3.0.0"
+ROTORPY_VENV = HERE / ".rotorpy-venv"
+ROTORPY_SCRIPT = HERE / "rotorpy_hover.py"
+GB = 2.0e9  # the issue's memory budget for N = 100,000, in bytes
+#: the wall-push scenario started in contact: the tip 0.6 mm into the wall (k = 1e4 N/m:
+#: ~6 N) and its set-point held 0.5 m inside (K_t = 12 N/m: ~6 N), so it pushes throughout
+WALL = {
+    "reference__keyframes": [{"t": 0.0, "position": [1.5, 0.0, 1.5]}],
+    "initial__position": [0.5006, 0.0, 1.5],
+}
+TARGETS = {
+    "ratio": 10.0,  # x faster than RotorPy, whole process
+    "single": 50_000.0,  # single-vehicle physics steps/s
+    "batch10k": 2.0e6,  # vehicle-steps/s at N = 10,000
+}
+
+
+# ------------------------------------------------------------------ helpers
+def log(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def make_sim(scenario="free-flight", n=None, parallel=False, **overrides):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the scenarios' AssumptionWarning on K_o
+        over = WALL if scenario == "wall" else {}
+        sim, H0, T0 = build(load_scenario("wall-push" if over else scenario, **over, **overrides))
+    return dataclasses.replace(sim, n=n, parallel=parallel), H0, T0
+
+
+class Spy(KernelSpy):
+    """KernelSpy that also notes when the first kernel call starts and the last ends."""
+
+    def __init__(self, parallel, capture=False):
+        super().__init__(parallel, capture)
+        self.first = self.last = None
+
+    def __call__(self, *a):
+        if self.first is None:
+            self.first = time.perf_counter()
+        super().__call__(*a)
+        self.last = time.perf_counter()
+
+
+def time_run(sim, H0, T0, duration, repeats, record="summary"):
+    """Median (by total) of repeats of sim.run(duration): dict of seconds and ticks."""
+    rows = []
+    for _ in range(repeats):
+        with Spy(sim.parallel) as spy:
+            t0 = time.perf_counter()
+            res = sim.run(duration, H0=H0, T0=T0, record=record)
+            t1 = time.perf_counter()
+        if not res.ok:
+            log(f"  warning: a run diverged ({res.reason()})")
+        ticks = spy.calls - 1  # the first call (k = 0) has nsub = 0
+        rows.append(
+            {
+                "total": t1 - t0,
+                "kernel": spy.t,
+                "setup": spy.first - t0,
+                "finish": t1 - spy.last,
+                "py_tick": (spy.last - spy.first - spy.t) / ticks,
+                "ticks": ticks,
+                "steps": ticks * sim.timing.substeps,
+            }
+        )
+    rows.sort(key=lambda r: r["total"])
+    return rows[len(rows) // 2]
+
+
+def rate(x, unit="steps/s"):
+    if not np.isfinite(x):
+        return "-"
+    if x >= 1e6:
+        return f"{x / 1e6:.2f} M {unit}"
+    return f"{x / 1e3:.1f} k {unit}" if x >= 1e3 else f"{x:.2f} {unit}"
+
+
+def med(xs):
+    return float(np.median(xs))
+
+
+def cpu_model():
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def mem_total():
+    try:
+        m = re.search(r"MemTotal:\s+(\d+) kB", Path("/proc/meminfo").read_text())
+        return f"{int(m.group(1)) / 2**20:.1f} GiB"
+    except (OSError, AttributeError):
+        return "?"
+
+
+def git_rev():
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", "src"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+        return rev + (" (src modified)" if dirty else "") if rev else "?"
+    except OSError:
+        return "?"
+
+
+def machine_info():
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:
+        usable = os.cpu_count()
+    return [
+        ("date", datetime.datetime.now().astimezone().isoformat(timespec="seconds")),
+        ("platform", platform.platform()),
+        ("CPU", cpu_model()),
+        ("cores", f"{os.cpu_count()} logical, {usable} usable"),
+        ("memory", mem_total()),
+        ("python", platform.python_version()),
+        ("numpy / numba", f"{np.__version__} / {numba.__version__}"),
+        ("numba threads", f"{numba.get_num_threads()}"),
+        ("phuav commit", git_rev()),
+    ]
+
+
+def md_table(head, rows):
+    cells = [head] + [[str(c) for c in r] for r in rows]
+    w = [max(len(r[i]) for r in cells) for i in range(len(head))]
+    out = ["| " + " | ".join(c.ljust(x) for c, x in zip(cells[0], w)) + " |"]
+    out.append("|" + "|".join("-" * (x + 2) for x in w) + "|")
+    out += ["| " + " | ".join(c.ljust(x) for c, x in zip(r, w)) + " |" for r in cells[1:]]
+    return "\n".join(out)
+
+
+class Bench:
+    """Collects the table's rows and the figures the targets are checked against."""
+
+    HEAD = ["#", "measurement", "case", "result", "kernel only", "details", "repeats"]
+
+    def __init__(self, quick):
+        self.quick = quick
+        self.rows = []
+        self.fig = {}
+        self.notes = []
+
+    def row(self, sec, what, case, result, kernel="-", details="", repeats=""):
+        self.rows.append([sec, what, case, result, kernel, details, repeats])
+
+    def section(self, sec, title, fn):
+        log(f"[{sec}/5] {title} ...")
+        t0 = time.perf_counter()
+        try:
+            fn()
+        except Exception as e:  # a benchmark reports, it does not stop
+            self.row(sec, title, "failed", "-", details=f"{type(e).__name__}: {e}")
+        log(f"      {time.perf_counter() - t0:.0f} s")
+
+    # -------------------------------------------------------------- 1. one vehicle
+    def single(self):
+        reps = 1 if self.quick else 5
+        for label, scen in (("free flight", "free-flight"), ("wall contact", "wall")):
+            sim, H0, T0 = make_sim(scen)
+            with Spy(False, capture=True) as spy:
+                sim.run(3 * sim.timing.control_dt, H0=H0, T0=T0)
+            for nsub, what in ((10, "one 100 Hz tick per call"), (1000, "1 s per call")):
+                t, steps = time_kernel(K.advance_serial, spy.args, spy.snap, nsub)
+                self.row(
+                    1,
+                    "1 vehicle, kernel only",
+                    f"{label}, nsub = {nsub} ({what})",
+                    rate(steps / t),
+                    details=f"{t / steps * 1e6:.2f} us/step",
+                    repeats=f"median of 5 x {steps} steps",
+                )
+                self.fig[f"kernel {label} {nsub}"] = steps / t
+            dur = 2.0
+            time_run(sim, H0, T0, 0.05, 1, "full")  # warm-up
+            r = time_run(sim, H0, T0, dur, reps, "full")
+            rs = r["steps"] / r["total"]
+            self.fig[f"run {label}"] = rs
+            self.row(
+                1,
+                "1 vehicle, Simulator.run, 100 Hz control",
+                f"{label}, {dur:g} s simulated, record=full",
+                rate(rs),
+                rate(r["steps"] / r["kernel"]),
+                f"{r['total'] / r['steps'] * 1e6:.2f} us/step; kernel "
+                f"{100 * r['kernel'] / r['total']:.0f} %; Py {r['py_tick'] * 1e6:.0f} us/tick",
+                f"median of {reps}",
+            )
+
+    # -------------------------------------------------------------- 2. batches
+    def batches(self):
+        plan = {1: (2.0, 5), 100: (0.5, 5), 1000: (0.2, 5), 10000: (0.2, 5), 100000: (0.05, 3)}
+        if self.quick:
+            plan = {1: (0.5, 1), 100: (0.1, 1), 1000: (0.05, 1), 10000: (0.02, 1)}
+        cases = [("free flight", "free-flight", N, *plan[N]) for N in plan]
+        if 10000 in plan:
+            cases.append(("wall contact", "wall", 10000, plan[10000][0] / 2, 3))
+        for label, scen, N, dur, reps in cases:
+            sim, H0, T0 = make_sim(scen, n=N, parallel=True)
+            # warm-up: N = 1 and N > 1 are different compiled specialisations
+            w = dataclasses.replace(sim, n=min(N, 1000))
+            w.run(2 * sim.timing.control_dt, H0=H0, T0=T0, record="summary")
+            r = time_run(sim, H0, T0, dur, reps)
+            vs = N * r["steps"]
+            run_rate, k_rate = vs / r["total"], vs / r["kernel"]
+            self.fig[f"batch {label} {N}"] = (run_rate, k_rate)
+            self.row(
+                2,
+                f"batch N = {N:,}, Simulator.run parallel",
+                f"{label}, {dur:g} s ({r['ticks']} ticks), record=summary",
+                rate(run_rate, "veh-steps/s"),
+                rate(k_rate, "veh-steps/s"),
+                f"kernel {100 * r['kernel'] / r['total']:.0f} % of {r['total']:.2f} s; "
+                f"Py {r['py_tick'] * 1e3:.2f} ms/tick "
+                f"({r['py_tick'] / N * 1e9:.0f} ns/vehicle-tick); "
+                f"setup {r['setup']:.2f} s, Result {r['finish']:.2f} s",
+                f"median of {reps}",
+            )
+
+    # -------------------------------------------------------------- 3. memory
+    def memory(self):
+        plan = [(10000, 0.05), (100000, 0.02)] if not self.quick else [(10000, 0.02)]
+        for N, dur in plan:
+            p = subprocess.run(
+                [sys.executable, __file__, "--memory-probe", str(N), str(dur)],
+                capture_output=True,
+                text=True,
+                cwd=ROOT,
+            )
+            if p.returncode != 0:
+                tail = (p.stderr.strip().splitlines() or ["?"])[-1]
+                self.row(3, f"memory N = {N:,}", "probe failed", "-", details=tail)
+                continue
+            m = json.loads(p.stdout.strip().splitlines()[-1])
+            per = m["growth_kb"] * 1024 / N
+            fits = m["peak_kb"] * 1024 < GB
+            self.fig[f"memory {N}"] = (per, m["peak_kb"] * 1024, fits)
+            self.row(
+                3,
+                f"memory N = {N:,}, record=summary",
+                f"free flight, {dur:g} s, fresh process",
+                f"{per / 1024:.2f} KiB/vehicle (peak RSS growth)",
+                "-",
+                f"peak RSS ({m['how']}): {m['base_kb'] / 1024:.0f} MiB after warm-up -> "
+                f"{m['peak_kb'] / 1024:.0f} MiB process peak; kernel arrays' nbytes "
+                f"{m['nbytes'] / N:.0f} B/vehicle"
+                + (f"; fits in 2 GB: {'yes' if fits else 'NO'}" if N >= 100000 else ""),
+                "1 run",
+            )
+
+    # -------------------------------------------------------------- 4. CLI vs RotorPy
+    def rotorpy_python(self):
+        """The RotorPy venv's python, creating the venv and installing rotorpy if needed."""
+        py = ROTORPY_VENV / "bin" / "python"
+        check = [
+            str(py),
+            "-c",
+            "import importlib.metadata as m, rotorpy; print(m.version('rotorpy'))",
+        ]
+        want = ROTORPY.split("==")[1]
+        if py.exists():
+            p = subprocess.run(check, capture_output=True, text=True)
+            if p.returncode == 0 and p.stdout.strip() == want:
+                return py, None
+        base = shutil.which("python3") or sys.executable
+        log(f"      installing {ROTORPY} into {ROTORPY_VENV} (python3 -m venv + pip, once)")
+        try:
+            if not py.exists():
+                subprocess.run([base, "-m", "venv", str(ROTORPY_VENV)], check=True, timeout=300)
+            pip = [str(py), "-m", "pip", "install", "--quiet", ROTORPY]
+            p = subprocess.run(pip, capture_output=True, text=True, timeout=900)
+            if p.returncode != 0:
+                tail = (p.stderr.strip().splitlines() or ["?"])[-1]
+                return None, f"pip install {ROTORPY} failed: {tail}"
+            p = subprocess.run(check, capture_output=True, text=True)
+            if p.returncode != 0 or p.stdout.strip() != want:
+                return None, f"{ROTORPY} does not import in {ROTORPY_VENV}"
+        except (OSError, subprocess.SubprocessError) as e:
+            return None, f"could not create {ROTORPY_VENV}: {type(e).__name__}: {e}"
+        self.notes.append(f"installed {ROTORPY} into {ROTORPY_VENV.relative_to(ROOT)}")
+        return py, None
+
+    def cli(self):
+        reps = 1 if self.quick else 3
+        exe = Path(sys.executable).with_name("phuav")
+        cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "phuav.cli"]
+
+        def timed(c, env=None):
+            t0 = time.perf_counter()
+            p = subprocess.run(c, env=env, capture_output=True, text=True, cwd=ROOT)
+            return time.perf_counter() - t0, p
+
+        with tempfile.TemporaryDirectory() as tmp:
+            args = ["run", "free-flight", "--duration", "60", "--no-plots", "--out", f"{tmp}/o"]
+            phuav_cmd = "phuav run free-flight --duration 60 --no-plots --out <tmp>"
+            timed(cmd + args)  # warm-up: fills the default numba cache if needed
+            warm, insim = [], []
+            for _ in range(reps):
+                t, p = timed(cmd + args)
+                warm.append(t)
+                m = re.search(r"wall-clock\D*([\d.]+) s", p.stdout)
+                insim.append(float(m.group(1)) if m else float("nan"))
+                if p.returncode:
+                    log(f"  warning: phuav run exited {p.returncode}: {p.stderr[-300:]}")
+            self.fig["phuav warm"] = med(warm)
+            self.row(
+                4,
+                "whole process, numba cache warm",
+                phuav_cmd,
+                f"{med(warm):.2f} s",
+                "-",
+                f"of which in Simulator.run {med(insim):.2f} s (as printed); "
+                f"all: {', '.join(f'{x:.2f}' for x in warm)} s",
+                f"median of {reps}",
+            )
+            if not self.quick:
+                env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba-cache"))
+                t, p = timed(cmd + args, env)
+                self.fig["phuav cold"] = t
+                self.row(
+                    4,
+                    "whole process, numba cache cold",
+                    phuav_cmd + " (empty NUMBA_CACHE_DIR)",
+                    f"{t:.2f} s",
+                    "-",
+                    f"compiles every kernel first; exit {p.returncode}",
+                    "1 run",
+                )
+
+        py, why = self.rotorpy_python()
+        if py is None:
+            self.row(4, "RotorPy 3.0.0 hover, 60 s", "skipped", "-", details=why)
+            self.fig["rotorpy skipped"] = why
+            return
+        rp = []
+        out = ""
+        for _ in range(reps):
+            t, p = timed([str(py), str(ROTORPY_SCRIPT), "60"])
+            if p.returncode:
+                tail = (p.stderr.strip().splitlines() or ["?"])[-1]
+                self.row(4, "RotorPy 3.0.0 hover, 60 s", "failed", "-", details=tail)
+                self.fig["rotorpy skipped"] = f"rotorpy_hover.py failed: {tail}"
+                return
+            rp.append(t)
+            out = p.stdout.strip().splitlines()[-1]
+        m = re.search(r"in ([\d.]+) s \((\d+) steps\)", out)
+        self.fig["rotorpy"] = med(rp)
+        self.row(
+            4,
+            "whole process, RotorPy 3.0.0",
+            f"{ROTORPY_VENV.name}/bin/python benchmarks/{ROTORPY_SCRIPT.name} 60",
+            f"{med(rp):.2f} s",
+            "-",
+            (
+                f"of which in Environment.run {float(m.group(1)):.2f} s, {m.group(2)} steps; "
+                if m
+                else ""
+            )
+            + f"all: {', '.join(f'{x:.2f}' for x in rp)} s",
+            f"median of {reps}",
+        )
+        ratio = med(rp) / self.fig["phuav warm"]
+        self.fig["ratio"] = ratio
+        cold = self.fig.get("phuav cold")
+        self.row(
+            4,
+            "RotorPy / phuav, whole process",
+            "60 s simulated each",
+            f"phuav {ratio:.1f}x faster (warm)",
+            "-",
+            (f"cold cache: {med(rp) / cold:.2f}x; " if cold else "")
+            + "phuav: hexarotor, EB-PBC, 1 ms RKMK4 steps; RotorPy: quadrotor, SE3 control, "
+            "RK45 per 10 ms step; both 100 Hz control",
+            "",
+        )
+
+    # -------------------------------------------------------------- 5. sweeps
+    def sweeps(self):
+        from phuav.sweep import run_sweep
+
+        n, dur, reps = (8, 1.0, 1) if self.quick else (40, 5.0, 3)
+        kw = dict(
+            vary={"vehicle.mass": "1.6:1.9"}, seed=0, duration=dur, progress=False, plot=False
+        )
+        case = f"free-flight, n = {n}, {dur:g} s each, vary vehicle.mass"
+
+        def go(tmp, tag, **extra):
+            out = []
+            for i in range(reps):
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    t0 = time.perf_counter()
+                    df = run_sweep("free-flight", n, out=Path(tmp) / f"{tag}{i}", **kw, **extra)
+                    t = time.perf_counter() - t0
+                out.append((n / t, df.attrs["runs_per_s"]))
+            return out
+
+        with tempfile.TemporaryDirectory() as tmp:
+            # local first: with a Dask cluster's threads in this process the pool cannot fork
+            loc = go(tmp, "local", workers=2)
+            self.fig["sweep local"] = med([x[0] for x in loc])
+            self.row(
+                5,
+                "sweep, local ProcessPool, workers=2",
+                case,
+                f"{med([x[0] for x in loc]):.2f} runs/s",
+                "-",
+                f"whole run_sweep call (pool start, parquet parts, results.parquet); "
+                f"its own runs_per_s {med([x[1] for x in loc]):.2f}",
+                f"median of {reps}",
+            )
+            try:
+                from dask.distributed import LocalCluster
+            except ImportError as e:
+                self.row(5, "sweep, Dask LocalCluster", "skipped", "-", details=str(e))
+                return
+            t0 = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "port 8787 in use": its HTTP server moves
+                cluster = LocalCluster(
+                    n_workers=2,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
+            addr = cluster.scheduler_address
+            start = time.perf_counter() - t0
+            try:
+                dk = go(tmp, "dask", scheduler=addr)
+            finally:
+                with contextlib.redirect_stderr(io.StringIO()):
+                    cluster.close()
+            self.fig["sweep dask"] = med([x[0] for x in dk])
+            self.row(
+                5,
+                "sweep, Dask LocalCluster, 2 workers x 1 thread",
+                case + ", loopback",
+                f"{med([x[0] for x in dk]):.2f} runs/s",
+                "-",
+                f"whole run_sweep call; its own runs_per_s {med([x[1] for x in dk]):.2f}; "
+                f"first sweep (workers load the kernel) {dk[0][0]:.2f} runs/s; "
+                f"cluster start {start:.1f} s, not counted; scheduler {addr}",
+                f"median of {reps}",
+            )
+
+    # -------------------------------------------------------------- targets
+    def targets(self):
+        f = self.fig
+        out = []
+
+        def line(name, got, ok):
+            out.append(f"- {name}: {got} -> {'met' if ok else 'NOT met'}")
+
+        if "ratio" in f:
+            line(
+                f">= {TARGETS['ratio']:g}x faster than RotorPy, whole process",
+                f"{f['ratio']:.1f}x (warm cache)",
+                f["ratio"] >= TARGETS["ratio"],
+            )
+        elif "rotorpy skipped" in f:
+            out.append(f"- RotorPy ratio: not measured ({f['rotorpy skipped']})")
+        if "run free flight" in f:
+            best = max(f["run free flight"], f.get("run wall contact", 0.0))
+            line(
+                f">= {TARGETS['single']:,.0f} single-vehicle steps/s (Simulator.run, 100 Hz)",
+                f"{rate(f['run free flight'])} free flight, "
+                f"{rate(f.get('run wall contact', float('nan')))} wall contact; "
+                f"kernel alone {rate(f.get('kernel free flight 10', float('nan')))}",
+                best >= TARGETS["single"],
+            )
+        if "batch free flight 10000" in f:
+            run_rate, k_rate = f["batch free flight 10000"]
+            line(
+                ">= 2 M vehicle-steps/s at N = 10,000",
+                f"{rate(run_rate, 'veh-steps/s')} whole run, "
+                f"{rate(k_rate, 'veh-steps/s')} kernel alone",
+                run_rate >= TARGETS["batch10k"],
+            )
+        if "memory 100000" in f:
+            per, peak, fits = f["memory 100000"]
+            line(
+                "N = 100,000 in 2 GB (record=summary)",
+                f"peak RSS {peak / 2**20:.0f} MiB ({per / 1024:.2f} KiB/vehicle growth)",
+                fits,
+            )
+        return out
+
+
+def _rss_kb():
+    """(current RSS, its high-water mark) in KiB, from /proc/self/status; None elsewhere."""
+    try:
+        st = Path("/proc/self/status").read_text()
+    except OSError:
+        return None
+    return tuple(int(re.search(k + r":\s+(\d+) kB", st).group(1)) for k in ("VmRSS", "VmHWM"))
+
+
+def memory_probe(N, duration):
+    """Run in a fresh process: peak RSS growth of one N-vehicle run, as JSON on stdout.
+
+    The baseline is the RSS after the warm-up (imports, numba's cache loaded, both compiled
+    specialisations run): there the high-water mark is reset (5 to /proc/self/clear_refs),
+    and the peak is read after the run as VmHWM from /proc/self/status: the counter that
+    ``getrusage``'s ru_maxrss reads, without the pre-exec peak that ru_maxrss keeps from
+    the (large) benchmark process that forked this one.  Elsewhere: ru_maxrss as it is.
+    """
+    sim, H0, T0 = make_sim("free-flight", parallel=True)
+    for n in (1, 2):  # load both compiled specialisations before the baseline
+        dataclasses.replace(sim, n=n).run(0.02, H0=H0, T0=T0, record="summary")
+    gc.collect()
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        how = "VmHWM, reset after warm-up"
+    except OSError:
+        how = "getrusage ru_maxrss"
+    rss = _rss_kb()
+    base = rss[0] if rss else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    seen = []
+    real = K.advance_parallel
+
+    def grab(*a):  # keeps references only: no copies that would add to the peak
+        if not seen:
+            seen.append(a)
+        real(*a)
+
+    K.advance_parallel = grab
+    try:
+        t0 = time.perf_counter()
+        dataclasses.replace(sim, n=N).run(duration, H0=H0, T0=T0, record="summary")
+        wall = time.perf_counter() - t0
+    finally:
+        K.advance_parallel = real
+    rss = _rss_kb()
+    peak = rss[1] if rss and how.startswith("VmHWM") else None
+    if peak is None:
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    nbytes = sum(x.nbytes for x in seen[0] if isinstance(x, np.ndarray))
+    out = {"N": N, "base_kb": base, "peak_kb": peak, "growth_kb": peak - base, "how": how}
+    print(json.dumps(out | {"nbytes": nbytes, "wall_s": wall}))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="smoke test: small N, one repeat")
+    ap.add_argument(
+        "--results",
+        type=Path,
+        default=None,
+        help="write the table here (default: benchmarks/RESULTS.md, not with --quick)",
+    )
+    ap.add_argument("--memory-probe", nargs=2, metavar=("N", "DURATION"), help=argparse.SUPPRESS)
+    opt = ap.parse_args()
+    if opt.memory_probe:
+        memory_probe(int(opt.memory_probe[0]), float(opt.memory_probe[1]))
+        return
+    info = machine_info()
+    t0 = time.perf_counter()
+    b = Bench(opt.quick)
+    b.section(1, "one vehicle", b.single)
+    b.section(2, "batches", b.batches)
+    b.section(3, "memory", b.memory)
+    b.section(4, "whole process vs RotorPy", b.cli)
+    b.section(5, "sweeps", b.sweeps)
+    total = time.perf_counter() - t0
+
+    lines = ["phuav benchmark (benchmarks/bench_all.py)", ""]
+    lines += [f"- {k}: {v}" for k, v in info]
+    try:
+        layer = numba.threading_layer()
+    except ValueError:  # no parallel kernel ran
+        layer = "?"
+    lines += [f"- numba threading layer: {layer}", ""]
+    lines += [md_table(Bench.HEAD, b.rows), "", "Targets (issue [5/5] Speed and scale):"]
+    lines += b.targets()
+    lines += [""] + [f"Note: {n}" for n in b.notes]
+    lines += [f"total benchmark time: {total:.0f} s" + (" (--quick)" if opt.quick else "")]
+    text = "\n".join(lines)
+    print(text)
+    path = opt.results if opt.results else (None if opt.quick else HERE / "RESULTS.md")
+    if path is not None:
+        head = (
+            "# phuav benchmark results\n\n"
+            "Measured by `make bench` (`benchmarks/bench_all.py`); every figure is from the "
+            "machine listed below.  Columns: see the docstring of `benchmarks/bench_all.py`.\n\n"
+        )
+        body = text.replace("phuav benchmark (benchmarks/bench_all.py)\n\n", "## Machine\n\n", 1)
+        body = body.replace("\n| #", "\n## Results\n\n| #", 1)
+        body = body.replace("Targets (issue", "## Targets\n\nIssue", 1)
+        path.write_text(head + body + "\n")
+        log(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
