@@ -41,8 +41,8 @@ lint: $(VENV)/.installed-dev
 bench: $(VENV)/.installed-dev
 	$(BIN)/python benchmarks/bench_all.py
 
-# numba caches compiled kernels next to the sources; a cache compiled against an
-# older version of a module it calls is not invalidated by numba: clean it.
+# numba's compiled kernels live in ~/.cache/phuav/numba/<source hash> (see
+# src/phuav/_jit.py); clean removes them, and any cache left next to the sources.
 clean:
-	rm -rf $(OUT) .pytest_cache
+	rm -rf $(OUT) .pytest_cache "$${XDG_CACHE_HOME:-$$HOME/.cache}/phuav/numba"
 	find src -name '*.nbi' -delete -o -name '*.nbc' -delete

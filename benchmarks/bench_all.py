@@ -173,6 +173,32 @@ def git_rev():
         return "?"
 
 
+def cpu_sample():
+    """(wall s, all CPUs' busy s, steal s, this process's and its waited children's CPU s)."""
+    own = sum(
+        r.ru_utime + r.ru_stime
+        for r in (
+            resource.getrusage(resource.RUSAGE_SELF),
+            resource.getrusage(resource.RUSAGE_CHILDREN),
+        )
+    )
+    try:
+        v = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return time.perf_counter(), None, None, own
+    hz = os.sysconf("SC_CLK_TCK")
+    busy = (v[0] + v[1] + v[2] + v[5] + v[6]) / hz  # user nice system irq softirq
+    return time.perf_counter(), busy, (v[7] / hz if len(v) > 7 else 0.0), own
+
+
+def other_load(a, b):
+    """Average CPU cores used by other processes between two cpu_sample()s (None: unknown)."""
+    if a[1] is None or b[1] is None or b[0] <= a[0]:
+        return None, None
+    dt = b[0] - a[0]
+    return max(0.0, (b[1] - a[1]) - (b[3] - a[3])) / dt, (b[2] - a[2]) / dt
+
+
 def machine_info():
     try:
         usable = len(os.sched_getaffinity(0))
@@ -210,18 +236,23 @@ class Bench:
         self.rows = []
         self.fig = {}
         self.notes = []
+        self.load = {}
 
     def row(self, sec, what, case, result, kernel="-", details="", repeats=""):
         self.rows.append([sec, what, case, result, kernel, details, repeats])
 
     def section(self, sec, title, fn):
         log(f"[{sec}/5] {title} ...")
-        t0 = time.perf_counter()
+        a = cpu_sample()
         try:
             fn()
         except Exception as e:  # a benchmark reports, it does not stop
             self.row(sec, title, "failed", "-", details=f"{type(e).__name__}: {e}")
-        log(f"      {time.perf_counter() - t0:.0f} s")
+        b = cpu_sample()
+        self.load[sec] = other_load(a, b)
+        other, steal = self.load[sec]
+        busy = "" if other is None else f", other processes {other:.2f} cores, steal {steal:.2f}"
+        log(f"      {b[0] - a[0]:.0f} s{busy}")
 
     # -------------------------------------------------------------- 1. one vehicle
     def single(self):
@@ -532,13 +563,13 @@ class Bench:
         elif "rotorpy skipped" in f:
             out.append(f"- RotorPy ratio: not measured ({f['rotorpy skipped']})")
         if "run free flight" in f:
-            best = max(f["run free flight"], f.get("run wall contact", 0.0))
+            worst = min(f["run free flight"], f.get("run wall contact", np.inf))
             line(
                 f">= {TARGETS['single']:,.0f} single-vehicle steps/s (Simulator.run, 100 Hz)",
                 f"{rate(f['run free flight'])} free flight, "
                 f"{rate(f.get('run wall contact', float('nan')))} wall contact; "
                 f"kernel alone {rate(f.get('kernel free flight 10', float('nan')))}",
-                best >= TARGETS["single"],
+                worst >= TARGETS["single"],
             )
         if "batch free flight 10000" in f:
             run_rate, k_rate = f["batch free flight 10000"]
@@ -641,7 +672,21 @@ def main():
         layer = numba.threading_layer()
     except ValueError:  # no parallel kernel ran
         layer = "?"
-    lines += [f"- numba threading layer: {layer}", ""]
+    lines += [f"- numba threading layer: {layer}"]
+    known = {k: v for k, v in b.load.items() if v[0] is not None}
+    if known:
+        per = ", ".join(f"{k}: {o:.2f}" for k, (o, _) in known.items())
+        steal = max(s for _, s in known.values())
+        lines.append(
+            f"- CPU used by other processes during each section (cores, /proc/stat less this "
+            f"benchmark's own): {per}; largest steal {steal:.2f}"
+        )
+        if max(o for o, _ in known.values()) > 0.2 or steal > 0.2:
+            lines.append(
+                "- WARNING: the machine was not idle during the benchmark; figures of the "
+                "busy sections are low (parallel kernels suffer most)"
+            )
+    lines.append("")
     lines += [md_table(Bench.HEAD, b.rows), "", "Targets (issue [5/5] Speed and scale):"]
     lines += b.targets()
     lines += [""] + [f"Note: {n}" for n in b.notes]

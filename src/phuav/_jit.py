@@ -12,6 +12,13 @@ A core's own fixed-size temporaries (a 4x4 pose, a 6-vector) are
 allocation costs ~20 ns, as much as a 4x4 matrix product, and the kernel
 does hundreds per physics step otherwise.
 
+Numba's on-disk cache does not notice when a function a cached function calls
+changes in another module, and a stale entry can crash the interpreter.  So
+phuav keeps its cache in a folder named by a hash of its own source files
+(``~/.cache/phuav/numba/<hash>``, or under ``$XDG_CACHE_HOME``): any edit,
+``git pull`` or upgrade starts a fresh cache.  ``NUMBA_CACHE_DIR`` set by the
+user wins; if the folder cannot be written, numba's default is used.
+
 Numba's gufunc signatures cannot name a fixed output size (``(6)->(4,4)`` is
 rejected), so an output dimension that is not an input dimension is carried by
 a small dummy input array (``_D3``, ``_D4``, ``_D6``) whose length fixes it.
@@ -19,12 +26,42 @@ a small dummy input array (``_D3``, ``_D4``, ``_D6``) whose length fixes it.
 
 from __future__ import annotations
 
+import hashlib
+import os
+from pathlib import Path
+
+import numba
 import numpy as np
 from numba import guvectorize, njit
 from numba.core import cgutils
 from numba.core import types as nbtypes
 from numba.extending import intrinsic
 from numba.np.arrayobj import make_array, populate_array
+
+
+def _source_keyed_cache_dir() -> str | None:
+    """A numba cache folder unique to this exact phuav source (see module docstring)."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return None
+    h = hashlib.sha256(numba.__version__.encode())
+    for p in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    d = base / "phuav" / "numba" / h.hexdigest()[:16]
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        probe = d / ".write-test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError:
+        return None
+    return str(d)
+
+
+CACHE_DIR = _source_keyed_cache_dir()
+if CACHE_DIR is not None:
+    numba.config.CACHE_DIR = CACHE_DIR
 
 #: Options of every core: cached on disk (first import compiles, later ones
 #: load), no fast-math (the energy balances are checked to 1e-10).
