@@ -172,8 +172,15 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_table(tmp_path, sig):
     args += ["--vary", "vehicle.mass=1.6:1.9", "--vary", "controller.K_t=scale:0.9:1.1"]
     args += ["--chunk", "2", "--workers", "2", "--quiet", "--no-plot", "--out", str(out)]
     env = {**os.environ, PAUSE_ENV: "3"}
+    # A shell without job control starts background jobs with SIGINT ignored, and
+    # Python then keeps ignoring it; a user's terminal has the default: restore it.
     proc = subprocess.Popen(
-        args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+        args,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         deadline = time.monotonic() + 120
