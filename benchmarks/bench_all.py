@@ -687,7 +687,7 @@ def main():
                 "busy sections are low (parallel kernels suffer most)"
             )
     lines.append("")
-    lines += [md_table(Bench.HEAD, b.rows), "", "Targets (issue [5/5] Speed and scale):"]
+    lines += [md_table(Bench.HEAD, b.rows), "", "Targets of issue [5/5] Speed and scale:"]
     lines += b.targets()
     lines += [""] + [f"Note: {n}" for n in b.notes]
     lines += [f"total benchmark time: {total:.0f} s" + (" (--quick)" if opt.quick else "")]
@@ -702,7 +702,7 @@ def main():
         )
         body = text.replace("phuav benchmark (benchmarks/bench_all.py)\n\n", "## Machine\n\n", 1)
         body = body.replace("\n| #", "\n## Results\n\n| #", 1)
-        body = body.replace("Targets (issue", "## Targets\n\nIssue", 1)
+        body = body.replace("Targets of issue", "## Targets\n\nOf issue", 1)
         path.write_text(head + body + "\n")
         log(f"wrote {path}")
 

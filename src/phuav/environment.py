@@ -40,6 +40,7 @@ from ._kernel import (
     E_WN,
     E_WP,
 )
+from .vehicle import _nonneg
 
 __all__ = ["Wall", "Wind", "ForceSensor", "Environment"]
 
@@ -49,13 +50,6 @@ def _vec3(name, v):
     if a.shape != (3,) or not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be 3 finite numbers; got {v!r}")
     return a
-
-
-def _nonneg(name, v, unit):
-    v = float(v)
-    if not np.isfinite(v) or v < 0:
-        raise ValueError(f"{name} must be a finite number >= 0 ({unit}); got {v}")
-    return v
 
 
 @dataclass(frozen=True)

@@ -338,22 +338,9 @@ def build(sc: Scenario):
 
     v = sc.vehicle
     J = _matrix(v.J, 3, "vehicle.J")
-    veh = Hexarotor.betax(
-        mass=v.mass,
-        J=J,
-        L=v.L,
-        alpha_deg=v.alpha_deg,
-        drag_ratio=v.drag_ratio,
-        k_f=v.k_f,
-        omega_max=v.omega_max,
-        thrust_min=v.thrust_min,
-        tau_m=v.tau_m,
-        ee_control_point=v.ee_control_point,
-        com_offset=v.com_offset,
-    )
-    nominal = None
-    if any(v.com_offset):
-        nominal = Hexarotor.betax(
+
+    def betax(com_offset):
+        return Hexarotor.betax(
             mass=v.mass,
             J=J,
             L=v.L,
@@ -364,7 +351,12 @@ def build(sc: Scenario):
             thrust_min=v.thrust_min,
             tau_m=v.tau_m,
             ee_control_point=v.ee_control_point,
+            com_offset=com_offset,
         )
+
+    veh = betax(v.com_offset)
+    # the flight stack's allocation keeps assuming the CoM at the geometric centre
+    nominal = betax((0.0, 0.0, 0.0)) if any(v.com_offset) else None
     c = sc.controller
     H_B_CS = veh.H_B_CS_tip if c.center_of_stiffness == "tip" else np.eye(4)
     ctrl = EBPBC(

@@ -17,15 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import se3
+from .vehicle import _nonneg
 
 __all__ = ["Sensing", "Timing"]
-
-
-def _nonneg(name, v, unit):
-    v = float(v)
-    if not np.isfinite(v) or v < 0:
-        raise ValueError(f"{name} must be a finite number >= 0 ({unit}); got {v}")
-    return v
 
 
 @dataclass(frozen=True)

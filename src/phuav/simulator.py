@@ -43,7 +43,7 @@ from .environment import Environment, GustState, SensorState
 from .reference import Schedule
 from .results import Result, RunStats, derive_energies, energy_constants
 from .sensing import Estimator, Sensing, Timing
-from .vehicle import Multirotor, allocate
+from .vehicle import Multirotor, allocate, per_vehicle
 
 __all__ = ["Simulator", "simulate_closed_loop"]
 
@@ -51,26 +51,31 @@ Reference = Callable[[float], np.ndarray]
 
 
 def _stack_vehicles(vehicles: Sequence[Multirotor]):
-    n = {v.n_rotors for v in vehicles}
+    n = {v.n_rotors for v in {id(v): v for v in vehicles}.values()}
     if len(n) != 1:
         raise ValueError(
             f"all vehicles of a batch must have the same number of rotors; got {sorted(n)}"
         )
-    N = len(vehicles)
     nr = n.pop()
-    veh = np.zeros((N, K.V_SIZE))
-    rot = np.zeros((N, nr, K.R_SIZE))
-    for i, v in enumerate(vehicles):
-        veh[i, K.V_M] = v.mass
-        veh[i, K.V_JINV : K.V_JINV + 9] = np.linalg.inv(v.J).ravel()
+
+    def veh_row(v):
+        row = np.zeros(K.V_SIZE)
+        row[K.V_M] = v.mass
+        row[K.V_JINV : K.V_JINV + 9] = np.linalg.inv(v.J).ravel()
         r_E = v.H_B_E[:3, 3]
-        veh[i, K.V_RE : K.V_RE + 3] = r_E
+        row[K.V_RE : K.V_RE + 3] = r_E
         # effective mass of the tip for tangential pushes: 1/m + |r_E|²/J_min
-        veh[i, K.V_MEFF] = 1.0 / (1.0 / v.mass + r_E @ r_E / np.linalg.eigvalsh(v.J)[0])
-        rot[i, :, K.R_COL : K.R_COL + 6] = v.allocation_matrix.T
-        rot[i, :, K.R_KF] = v.k_f
-        rot[i, :, K.R_TAU] = v.tau_m
-    return veh, rot
+        row[K.V_MEFF] = 1.0 / (1.0 / v.mass + r_E @ r_E / np.linalg.eigvalsh(v.J)[0])
+        return row
+
+    def rot_rows(v):
+        r = np.zeros((nr, K.R_SIZE))
+        r[:, K.R_COL : K.R_COL + 6] = v.allocation_matrix.T
+        r[:, K.R_KF] = v.k_f
+        r[:, K.R_TAU] = v.tau_m
+        return r
+
+    return per_vehicle(vehicles, veh_row), per_vehicle(vehicles, rot_rows)
 
 
 @dataclass
@@ -187,34 +192,37 @@ class Simulator:
         tm = self.timing
         dt_c = tm.control_dt
         n_ticks = int(round(duration / dt_c))
+        # order="C": a copy of a broadcast view would otherwise put the vehicle index
+        # innermost, which compiles a second, slower kernel layout
         H = np.array(
-            np.broadcast_to(se3.check_pose(np.eye(4) if H0 is None else H0, "H0"), (N, 4, 4))
+            np.broadcast_to(se3.check_pose(np.eye(4) if H0 is None else H0, "H0"), (N, 4, 4)),
+            order="C",
         )
         T0 = np.zeros(6) if T0 is None else np.asarray(T0, dtype=np.float64)
         if T0.shape[-1:] != (6,) or not np.all(np.isfinite(T0)):
             raise ValueError(f"T0 must be finite with shape (..., 6); got shape {T0.shape}")
-        T0 = np.array(np.broadcast_to(T0, (N, 6)))
+        T0 = np.array(np.broadcast_to(T0, (N, 6)), order="C")
         veh, rot = _stack_vehicles(self.vehicles)
         if self.gravity is not None:
             g = float(self.gravity)
         else:
             g = self._pbc[0].g if self._pbc else 9.81
         veh[:, K.V_G] = g
-        I6 = np.stack([v.inertia for v in self.vehicles])
+        I6 = per_vehicle(self.vehicles, lambda v: v.inertia)
         I6inv = np.linalg.inv(I6)
         P = np.einsum("nij,nj->ni", I6, T0)
         am = self.vehicles if self.allocation_model is None else [self.allocation_model] * N
-        M_true = np.stack([v.allocation_matrix for v in self.vehicles])
-        M = np.stack([v.allocation_matrix for v in am])
-        Mp = np.stack([v.allocation_pinv for v in am])
-        lo = np.stack([v.thrust_min for v in am])
-        hi = np.stack([v.thrust_max for v in am])
+        M_true = per_vehicle(self.vehicles, lambda v: v.allocation_matrix)
+        M = per_vehicle(am, lambda v: v.allocation_matrix)
+        Mp = per_vehicle(am, lambda v: v.allocation_pinv)
+        lo = per_vehicle(am, lambda v: v.thrust_min)
+        hi = per_vehicle(am, lambda v: v.thrust_max)
         kf = rot[:, :, K.R_KF]
-        om_idle = np.stack([v.omega_idle for v in self.vehicles])
-        om_max = np.stack([v.omega_max for v in self.vehicles])
+        om_idle = per_vehicle(self.vehicles, lambda v: v.omega_idle)
+        om_max = per_vehicle(self.vehicles, lambda v: v.omega_max)
         pwm = self.vehicles[0].pwm
         has_ctrl = self._pbc is not None
-        ctrl = np.stack([c.params for c in self._pbc]) if has_ctrl else np.zeros((N, C_SIZE))
+        ctrl = per_vehicle(self._pbc, lambda c: c.params) if has_ctrl else np.zeros((N, C_SIZE))
         m_hat = ctrl[:, C_M] if has_ctrl else None
         env = np.broadcast_to(self.environment.params(), (N, K.E_SIZE)).copy()
         rng = np.random.default_rng(self.seed)
@@ -245,15 +253,37 @@ class Simulator:
         balance0 = None
         fail_t = np.full(N, np.nan)
         t = 0.0
+
+        def step(nsub):
+            advance(
+                H,
+                P,
+                wr,
+                acc,
+                veh,
+                rot,
+                ctrl,
+                HID,
+                env,
+                held,
+                w_cmd,
+                tm.physics_dt,
+                nsub,
+                self.ideal,
+                has_ctrl,
+                status,
+                contact,
+            )
+
         for k in range(n_ticks + 1):
             t = times[k]
             T = np.einsum("nij,nj->ni", I6inv, P)
             if refs is not None:
                 changed = bool(moved[k])
                 if HID_prev is None or changed:  # else the held set-point object is reused
-                    HID = np.array(np.broadcast_to(refs[k], (N, 4, 4)))
+                    HID = np.array(np.broadcast_to(refs[k], (N, 4, 4)), order="C")
             else:
-                HID = np.array(self._reference(t))
+                HID = np.array(self._reference(t), order="C")
                 changed = HID_prev is not None and not np.array_equal(HID, HID_prev)
             if changed and has_ctrl:
                 E_ref += _g_Hp(ctrl, H, HID) - _g_Hp(ctrl, H, HID_prev)
@@ -285,25 +315,7 @@ class Simulator:
             w_cmd = np.sqrt(np.maximum(lam_cmd, 0.0) / kf)
             if k == 0:
                 wr[:] = w_cmd  # motors start at their first command (spun up, armed)
-                advance(
-                    H,
-                    P,
-                    wr,
-                    acc,
-                    veh,
-                    rot,
-                    ctrl,
-                    HID,
-                    env,
-                    held,
-                    w_cmd,
-                    tm.physics_dt,
-                    0,
-                    self.ideal,
-                    has_ctrl,
-                    status,
-                    contact,
-                )
+                step(0)
             lam_act = lam_u if self.ideal else kf * wr * wr
             pwm_cmd = pwm.percent(w_cmd, om_idle, om_max)
             held[:, :3] = gust.velocity()
@@ -354,25 +366,7 @@ class Simulator:
             if k == n_ticks or not np.any(status == K.ST_OK):
                 break
             st_before = status.copy()
-            advance(
-                H,
-                P,
-                wr,
-                acc,
-                veh,
-                rot,
-                ctrl,
-                HID,
-                env,
-                held,
-                w_cmd,
-                tm.physics_dt,
-                tm.substeps,
-                self.ideal,
-                has_ctrl,
-                status,
-                contact,
-            )
+            step(tm.substeps)
             newly = (status != K.ST_OK) & (st_before == K.ST_OK)
             fail_t[newly] = t + dt_c
             gust.advance()

@@ -25,7 +25,16 @@ import numpy as np
 
 from . import se3
 
-__all__ = ["Rotor", "Multirotor", "Hexarotor", "LinearSpeedPWM", "Allocation", "BETAX", "allocate"]
+__all__ = [
+    "Rotor",
+    "Multirotor",
+    "Hexarotor",
+    "LinearSpeedPWM",
+    "Allocation",
+    "BETAX",
+    "allocate",
+    "per_vehicle",
+]
 
 
 def _finite(name: str, value) -> np.ndarray:
@@ -33,6 +42,14 @@ def _finite(name: str, value) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} contains NaN or Inf: {value!r}")
     return a
+
+
+def _nonneg(name: str, value, unit: str) -> float:
+    """A finite number >= 0, or a ValueError naming the parameter and its unit."""
+    v = float(value)
+    if not np.isfinite(v) or v < 0:
+        raise ValueError(f"{name} must be a finite number >= 0 ({unit}); got {v}")
+    return v
 
 
 def _positive(name: str, value: float, unit: str) -> float:
@@ -150,6 +167,22 @@ class Allocation:
     saturated_high: np.ndarray
     wrench: np.ndarray
     delta_wrench: np.ndarray
+
+
+def per_vehicle(objs, fn) -> np.ndarray:
+    """``np.stack([fn(o) for o in objs])``, evaluating ``fn`` once per distinct object.
+
+    A batch of N copies of one vehicle (``Simulator(..., n=N)``) then costs one
+    evaluation and a broadcast, not N.
+    """
+    cache: dict[int, np.ndarray] = {}
+    for o in objs:
+        if id(o) not in cache:
+            cache[id(o)] = np.asarray(fn(o))
+    if len(cache) == 1:
+        (only,) = cache.values()
+        return np.array(np.broadcast_to(only, (len(objs),) + only.shape), order="C")
+    return np.stack([cache[id(o)] for o in objs])
 
 
 def allocate(M, M_pinv, thrust_min, thrust_max, W_desired) -> Allocation:
