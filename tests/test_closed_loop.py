@@ -192,7 +192,7 @@ def pushing(ideal, *, duration=12.0, depth=0.4, friction=0.3, sensing=None, seed
         point=(1.0, 0.0, 0.0),
         normal=(-1.0, 0.0, 0.0),
         friction=friction,
-        sensor=ForceSensor(noise_std=0.0),
+        sensor=ForceSensor(noise_std=0.0, torque_noise_std=0.0),
     )
     H_D = se3.make_pose(xi=[1.0 + depth, 0.05, 0.0])  # desired tip beyond the wall
     H0 = se3.make_pose(se3.rot_z(0.1), [0.45, 0.0, 0.0])  # tip 5 cm from the wall
@@ -325,3 +325,25 @@ def test_summary_recording_gives_the_full_logs_numbers():
                 assert a[key] == b[key]
             else:
                 np.testing.assert_allclose(b[key], a[key], rtol=1e-9, atol=1e-12, err_msg=key)
+
+
+def test_wall_sensor_reads_the_contact_wrench():
+    # The wall sits on a 6-axis sensor: without noise it reads the tip's wrench on
+    # the wall at the wall's point (Ψ_I axes); its normal force is F_n, and the
+    # moment is the lever arm from the wall's point to the tip times the force.
+    res = pushing(False, duration=6.0, friction=0.3)
+    df = res.to_pandas()
+    hold = df["force_normal"] > 1.0
+    assert hold.sum() > 100
+    np.testing.assert_allclose(df["force_measured"][hold], df["force_normal"][hold], atol=1e-9)
+    np.testing.assert_allclose(df["sensor_fx"][hold], df["force_normal"][hold], atol=1e-9)
+    veh = Hexarotor.betax()
+    H = res.series["H"][:, 0]
+    p_tip = H[:, :3, 3] + H[:, :3, :3] @ veh.H_B_E[:3, 3]
+    f = df[["sensor_fx", "sensor_fy", "sensor_fz"]].to_numpy()
+    tau = np.cross(p_tip - np.array([1.0, 0.0, 0.0]), f)
+    np.testing.assert_allclose(
+        df[["sensor_tx", "sensor_ty", "sensor_tz"]].to_numpy(), tau, atol=1e-9
+    )
+    # friction shows as a tangential force (the desired tip is offset sideways)
+    assert np.abs(df["sensor_fy"][hold]).max() > 1e-3

@@ -87,14 +87,18 @@ def contact_force(env, H, T, r_E, F_B, out):
     Wind: drag ``−(c₁ + c₂|v_rel|) v_rel`` at the CoM, v_rel = R v − w
     (``out[3:6]`` holds w on entry).
 
-    ``out`` receives (F_n, power into the wall, contact dissipation rate,
-    wind power into the vehicle).
+    ``out`` (9,) receives (F_n, power into the wall, contact dissipation rate,
+    wind power into the vehicle, -, -, F) with F (out[6:9]) the contact force
+    on the vehicle in Ψ_I (N), what the wall's force sensor reacts to.
     """
     for i in range(6):
         F_B[i] = 0.0
     Fn = 0.0
     p_in = 0.0
     diss = 0.0
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
     if env[E_WALL] > 0.5:
         rx, ry, rz = r_E[0], r_E[1], r_E[2]
         # tip velocity in Ψ_I: R (v + ω × r_E)
@@ -125,6 +129,7 @@ def contact_force(env, H, T, r_E, F_B, out):
             F0 = Fn * n0 - mu * vt0
             F1 = Fn * n1 - mu * vt1
             F2 = Fn * n2 - mu * vt2
+            cx, cy, cz = F0, F1, F2
             p_in = -(F0 * vI0 + F1 * vI1 + F2 * vI2)
             diss = p_in - k * d * ddot
             fb0 = H[0, 0] * F0 + H[1, 0] * F1 + H[2, 0] * F2
@@ -158,6 +163,9 @@ def contact_force(env, H, T, r_E, F_B, out):
     out[1] = p_in
     out[2] = diss
     out[3] = p_wind
+    out[6] = cx
+    out[7] = cy
+    out[8] = cz
 
 
 @inline_core
@@ -198,7 +206,7 @@ def _deriv(H, P, wr, veh, rot, ctrl, HID, env, held, wcmd, ideal, has_ctrl, T, d
         p_act += T[i] * W[i]
         p_mism += T[i] * (W[i] - Wcl[i])
     Wint = local(6)
-    cinfo = local(6)
+    cinfo = local(9)
     cinfo[3] = held[0]
     cinfo[4] = held[1]
     cinfo[5] = held[2]
@@ -344,7 +352,7 @@ def _contact_substeps(env, H, P, veh, h, held):
     T = local(6)
     _twist_into(Jinv, veh[V_M], P, T)
     F = local(6)
-    info = local(6)
+    info = local(9)
     info[3] = held[0]
     info[4] = held[1]
     info[5] = held[2]
@@ -491,13 +499,15 @@ def _advance_one(
             Jinv[a, b] = veh[V_JINV + 3 * a + b]
     _twist_into(Jinv, veh[V_M], P, T)
     F = local(6)
-    info = local(6)
+    info = local(9)
     info[3] = held[0]
     info[4] = held[1]
     info[5] = held[2]
     contact_force(env, H, T, veh[V_RE : V_RE + 3], F, info)
     for a in range(4):
         contact[a] = info[a]
+    for a in range(3):
+        contact[4 + a] = info[6 + a]
     return st
 
 
@@ -531,7 +541,7 @@ def _make_advance(loop):
     ):
         """Advance every vehicle with status OK by ``nsub`` steps of ``h``.
 
-        ``contact[i]`` receives (F_n, power into wall, dissipation rate, wind
+        ``contact[i]`` (7,) receives (F_n, power into wall, dissipation rate, wind
         power) at the end state, for the force sensor.
         """
         N = H.shape[0]

@@ -56,18 +56,26 @@ def _vec3(name, v):
 class ForceSensor:
     """The wall's 6-axis force/torque sensor (the paper's ATI Mini40).
 
-    noise_std : N, white noise on each reading (Mini40 resolution ≈ 0.01 N).
-    bias : N, constant offset.
-    cutoff_hz : first-order low-pass cut-off; 0 disables filtering.
+    The wall is mounted on it: it measures the wrench the tip applies to the
+    wall, expressed at the wall's ``point`` with the axes of Ψ_I, as (τ, f).
+
+    noise_std : N, white noise on each force axis (Mini40 resolution ≈ 0.01 N).
+    bias : N, constant offset on each force axis.
+    torque_noise_std : N·m, white noise on each torque axis (resolution ≈ 0.0005 N·m).
+    torque_bias : N·m, constant offset on each torque axis.
+    cutoff_hz : first-order low-pass cut-off on every axis; 0 disables filtering.
     """
 
     noise_std: float = 0.02
     bias: float = 0.0
     cutoff_hz: float = 0.0
+    torque_noise_std: float = 0.0005
+    torque_bias: float = 0.0
 
     def __post_init__(self):
         _nonneg("sensor.noise_std", self.noise_std, "N")
         _nonneg("sensor.cutoff_hz", self.cutoff_hz, "Hz")
+        _nonneg("sensor.torque_noise_std", self.torque_noise_std, "N m")
 
 
 @dataclass(frozen=True)
@@ -198,19 +206,32 @@ class GustState:
 
 
 class SensorState:
-    """The wall sensor's reading: F_n + bias + noise, optionally low-passed."""
+    """The wall sensor's 6-axis reading: true wrench + bias + noise, low-passed."""
 
-    def __init__(self, sensor: ForceSensor | None, n: int, dt: float, rng: np.random.Generator):
-        self.sensor = sensor or ForceSensor(noise_std=0.0)
+    def __init__(self, wall: Wall | None, n: int, dt: float, rng: np.random.Generator):
+        self.wall = wall
+        self.sensor = wall.sensor if wall is not None else ForceSensor(0.0, torque_noise_std=0.0)
         self.rng = rng
         self.y = None
         fc = self.sensor.cutoff_hz
         self.alpha = 1.0 if fc <= 0 else 1.0 - float(np.exp(-2 * np.pi * fc * dt))
 
-    def read(self, force_normal: np.ndarray) -> np.ndarray:
+    def true_wrench(self, F_on_vehicle: np.ndarray, p_tip: np.ndarray) -> np.ndarray:
+        """Wrench (τ, f) of the tip on the wall at the wall's point, Ψ_I axes, (N, 6)."""
+        f = -np.asarray(F_on_vehicle)
+        p_w = np.zeros(3) if self.wall is None else np.asarray(self.wall.point)
+        return np.concatenate([np.cross(p_tip - p_w, f), f], axis=-1)
+
+    def read(self, F_on_vehicle: np.ndarray, p_tip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The sensor's (N, 6) reading and the normal force it implies, (N,)."""
         s = self.sensor
-        z = force_normal + s.bias
+        z = self.true_wrench(F_on_vehicle, p_tip)
+        z[:, :3] += s.torque_bias
+        z[:, 3:] += s.bias
+        if s.torque_noise_std > 0:
+            z[:, :3] += s.torque_noise_std * self.rng.standard_normal(z[:, :3].shape)
         if s.noise_std > 0:
-            z = z + s.noise_std * self.rng.standard_normal(force_normal.shape)
+            z[:, 3:] += s.noise_std * self.rng.standard_normal(z[:, 3:].shape)
         self.y = z if self.y is None else self.y + self.alpha * (z - self.y)
-        return self.y
+        n = np.zeros(3) if self.wall is None else -np.asarray(self.wall.normal)
+        return self.y, self.y[:, 3:] @ n

@@ -60,6 +60,11 @@ _COLUMNS = [
     (r"dW_c_\w+", "ΔW_c = achieved − desired wrench, the actuation mismatch (Remark 3)"),
     (r"force_normal", "true normal contact force of the wall on the tip [N]"),
     (r"force_measured", "normal force read by the wall's force/torque sensor [N]"),
+    (
+        r"sensor_[tf][xyz]",
+        "the wall sensor's 6-axis reading: wrench of the tip on the wall at the wall's point, "
+        "Ψ_I axes (torque [N m], force [N]), with its noise, bias and filter",
+    ),
     (r"energy", "closed-loop energy H_cl = kinetic energy + controller potential H_p [J]"),
     (r"H_p", "potential energy of the controller's spring H_p [J]"),
     (r"E_kin", "kinetic energy of the vehicle [J]"),

@@ -162,6 +162,8 @@ class Result:
             cols[f"dW_c_{nm}"] = s["dW"][:, i, j]
         cols["force_normal"] = s["contact"][:, i, 0]
         cols["force_measured"] = s["f_meas"][:, i]
+        for j, nm in enumerate(["tx", "ty", "tz", "fx", "fy", "fz"]):
+            cols[f"sensor_{nm}"] = s["ft_meas"][:, i, j]
         if "H_cl" in s:
             cols["energy"] = s["H_cl"][:, i]
             cols["H_p"] = s["H_p"][:, i]

@@ -112,9 +112,11 @@ class ReferenceCfg(_Model):
 
 
 class SensorCfg(_Model):
-    noise_std: float = Field(0.02, ge=0, description="N")
-    bias: float = Field(0.0, description="N")
-    cutoff_hz: float = Field(0.0, ge=0, description="Hz, 0 = unfiltered")
+    noise_std: float = Field(0.02, ge=0, description="N, white noise on each force axis")
+    bias: float = Field(0.0, description="N, offset on each force axis")
+    torque_noise_std: float = Field(0.0005, ge=0, description="N m, noise on each torque axis")
+    torque_bias: float = Field(0.0, description="N m, offset on each torque axis")
+    cutoff_hz: float = Field(0.0, ge=0, description="Hz, first-order low-pass; 0 = unfiltered")
 
 
 class WallCfg(_Model):

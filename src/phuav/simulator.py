@@ -229,13 +229,14 @@ class Simulator:
         rng_wind, rng_sense, rng_force = rng.spawn(3)
         gust = GustState(self.environment.wind, N, dt_c, rng_wind)
         wall = self.environment.wall
-        fsensor = SensorState(wall.sensor if wall else None, N, dt_c, rng_force)
+        fsensor = SensorState(wall, N, dt_c, rng_force)
+        r_E = per_vehicle(self.vehicles, lambda v: v.H_B_E[:3, 3])
         est = Estimator(self.sensing, dt_c, rng_sense)
         ext = self.environment.external
         acc = np.zeros((N, K.ACC_SIZE))
         held = np.zeros((N, K.HELD_SIZE))
         status = np.zeros(N, dtype=np.int64)
-        contact = np.zeros((N, 4))
+        contact = np.zeros((N, 7))
         wr = np.zeros((N, rot.shape[1]))
         parallel = self.parallel if self.parallel is not None else N >= 64
         advance = K.advance_parallel if parallel else K.advance_serial
@@ -322,7 +323,8 @@ class Simulator:
             if ext is not None:
                 held[:, 3:9] = np.broadcast_to(ext.wrench(t, H, T), (N, 6))
             held[:, 9:15] = dW
-            f_meas = fsensor.read(contact[:, 0])
+            p_tip = H[:, :3, 3] + np.einsum("nij,nj->ni", H[:, :3, :3], r_E)
+            ft_meas, f_meas = fsensor.read(contact[:, 4:7], p_tip)
             last = k == n_ticks or not np.any(status == K.ST_OK)
             if summary_only:
                 blk = {"H": H[None], "P": P[None], "acc": acc[None], "E_ref": E_ref[None]}
@@ -360,6 +362,7 @@ class Simulator:
                     E_ref=E_ref,
                     contact=contact,
                     f_meas=f_meas,
+                    ft_meas=ft_meas,
                     sat_lo=sat_lo,
                     sat_hi=sat_hi,
                 )
