@@ -340,23 +340,29 @@ def _gap(env, H, r_E):
 
 
 @core
-def _contact_substeps(env, H, P, veh, h, held):
-    """Substeps that keep the contact resolved at the current normal force."""
-    d = _gap(env, H, veh[V_RE : V_RE + 3])
-    if d <= 0.0:
-        return 1
-    Jinv = local((3, 3))
+def _contact_at(env, H, P, veh, held, Jinv, info):
+    """:func:`contact_force`'s ``info`` (9,) at the state (H, P); fills ``Jinv`` too."""
     for a in range(3):
         for b in range(3):
             Jinv[a, b] = veh[V_JINV + 3 * a + b]
     T = local(6)
     _twist_into(Jinv, veh[V_M], P, T)
     F = local(6)
-    info = local(9)
     info[3] = held[0]
     info[4] = held[1]
     info[5] = held[2]
     contact_force(env, H, T, veh[V_RE : V_RE + 3], F, info)
+
+
+@core
+def _contact_substeps(env, H, P, veh, h, held):
+    """Substeps that keep the contact resolved at the current normal force."""
+    d = _gap(env, H, veh[V_RE : V_RE + 3])
+    if d <= 0.0:
+        return 1
+    Jinv = local((3, 3))
+    info = local(9)
+    _contact_at(env, H, P, veh, held, Jinv, info)
     # normal effective mass 1/(1/m + (r × n_B)ᵀ J⁻¹ (r × n_B)), n_B = Rᵀ n
     r = veh[V_RE : V_RE + 3]
     nb = local(3)
@@ -492,18 +498,9 @@ def _advance_one(
         st = _check(H, P)
         if st != ST_OK:
             break
-    T = local(6)
     Jinv = local((3, 3))
-    for a in range(3):
-        for b in range(3):
-            Jinv[a, b] = veh[V_JINV + 3 * a + b]
-    _twist_into(Jinv, veh[V_M], P, T)
-    F = local(6)
     info = local(9)
-    info[3] = held[0]
-    info[4] = held[1]
-    info[5] = held[2]
-    contact_force(env, H, T, veh[V_RE : V_RE + 3], F, info)
+    _contact_at(env, H, P, veh, held, Jinv, info)
     for a in range(4):
         contact[a] = info[a]
     for a in range(3):
