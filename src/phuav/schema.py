@@ -239,6 +239,21 @@ def builtin_text(name: str) -> str:
     return p.read_text()
 
 
+def scenario_source(name_or_path: str | Path) -> tuple[str, Path | None]:
+    """The TOML text of a scenario file (by path) or a built-in (by name), and the path.
+
+    Raises :class:`ScenarioError` for a missing file or an unknown name (with a
+    suggestion).
+    """
+    src = str(name_or_path)
+    p = Path(src)
+    if src.endswith(".toml") or p.exists():
+        if not p.is_file():
+            raise ScenarioError(f"scenario file not found: {src}")
+        return p.read_text(), p
+    return builtin_text(src), None
+
+
 def _parse_value(text: str):
     try:
         return tomllib.loads(f"v = {text}")["v"]
@@ -268,13 +283,7 @@ def load_scenario(name_or_path: str | Path, overrides=None, **kw) -> Scenario:
     ``__`` for dots (``controller__K_t=[20, 20, 20]``).
     """
     src = str(name_or_path)
-    p = Path(src)
-    if src.endswith(".toml") or p.exists():
-        if not p.is_file():
-            raise ScenarioError(f"scenario file not found: {src}")
-        text = p.read_text()
-    else:
-        text = builtin_text(src)
+    text, _ = scenario_source(src)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -101,7 +101,6 @@ import socket
 import sys
 import threading
 import time
-import tomllib
 import types
 import typing
 import uuid
@@ -110,6 +109,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .schema import _parse_value
 
 __all__ = [
     "CONVERGED_ATTITUDE_DEG",
@@ -233,13 +234,6 @@ def _toml_value(v) -> str:
     if isinstance(v, str):
         return json.dumps(v)
     return repr(v)
-
-
-def _parse_value(text: str):
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
 
 
 def _number(text: str, key: str, what: str) -> float:
@@ -850,17 +844,14 @@ def _normalise_overrides(overrides) -> list[tuple[str, Any]]:
 
 def _source(scenario) -> tuple[str, str | None, str, str]:
     """(source for load_scenario, file text or None, sha256, label for sweep.json)."""
-    from .schema import builtin_text
+    from .schema import scenario_source
 
     src = str(scenario)
-    p = Path(src)
-    if src.endswith(".toml") or p.exists():
-        if not p.is_file():
-            raise FileNotFoundError(f"scenario file not found: {src}")
-        text = p.read_text()
-        return str(p.resolve()), text, hashlib.sha256(p.read_bytes()).hexdigest(), str(p.resolve())
-    text = builtin_text(src)  # a ScenarioError with a suggestion for a typo
-    return src, None, hashlib.sha256(text.encode()).hexdigest(), src
+    text, p = scenario_source(src)  # a ScenarioError names a missing file or suggests a name
+    sha = hashlib.sha256(text.encode()).hexdigest()
+    if p is not None:
+        return str(p.resolve()), text, sha, str(p.resolve())
+    return src, None, sha, src
 
 
 def _positive_int(value, name: str, flag: str) -> int | None:
