@@ -301,7 +301,8 @@ def test_batched_vehicles_match_single_runs():
 
 def test_summary_recording_gives_the_full_logs_numbers():
     # record="summary" keeps no time series but the same headline numbers, energy
-    # balance included, computed tick by tick by the same RunStats.
+    # balance included; both are checked here against the full log, recomputed with
+    # numpy from its columns.
     veh = Hexarotor.betax()
     ctrl = controller(veh, K_o=(0.8, 0.8, 0.5), H_B_CS=veh.H_B_CS_tip)
     env = Environment(wall=Wall(point=(1.0, 0.0, 0.0), normal=(-1.0, 0.0, 0.0)))
@@ -317,6 +318,13 @@ def test_summary_recording_gives_the_full_logs_numbers():
     full = Simulator(veh, ctrl, **kw).run(6.0, H0=H0)
     summ = Simulator(veh, ctrl, **kw).run(6.0, H0=H0, record="summary")
     assert summ.series["H"].shape[0] == 2
+    np.testing.assert_array_equal(summ.series["H"][-1], full.series["H"][-1])
+    s = full.series
+    e_pos = np.linalg.norm(s["H_CS"][..., :3, 3] - s["HID"][..., :3, 3], axis=-1)
+    Re = np.swapaxes(s["HID"][..., :3, :3], -1, -2) @ s["H_CS"][..., :3, :3]
+    e_att = np.degrees(np.linalg.norm(se3.so3_log(Re), axis=-1))
+    sat = (s["sat_lo"] | s["sat_hi"])[:-1].sum(axis=0) * 0.01  # the last tick weighs 0
+    assert sat.max() > 0.05  # the allocation really clipped
     for i in range(3):
         a, b = full.summary(i), summ.summary(i)
         assert a.keys() == b.keys()
@@ -325,6 +333,103 @@ def test_summary_recording_gives_the_full_logs_numbers():
                 assert a[key] == b[key]
             else:
                 np.testing.assert_allclose(b[key], a[key], rtol=1e-9, atol=1e-12, err_msg=key)
+        np.testing.assert_allclose(a["max_position_error_m"], e_pos[:, i].max(), rtol=1e-12)
+        np.testing.assert_allclose(a["final_attitude_error_deg"], e_att[-1, i], atol=1e-9)
+        np.testing.assert_allclose(a["max_force_normal_N"], s["contact"][:, i, 0].max())
+        np.testing.assert_allclose(a["time_saturated_s"], sat[i], atol=1e-9)
+        np.testing.assert_allclose(
+            a["energy_balance_residual_J"], np.abs(s["balance"][:, i]).max(), rtol=1e-6, atol=1e-12
+        )
+
+
+class Wrapped:
+    """The EB-PBC law behind the Python controller protocol (run tick by tick)."""
+
+    def __init__(self, ctrl):
+        self.ctrl = ctrl
+
+    def wrench(self, H_IB, T_B, H_ID):
+        return self.ctrl.wrench(H_IB, T_B, H_ID)
+
+
+def test_compiled_loop_and_python_controller_loop_agree():
+    # The built-in EB-PBC runs the whole loop compiled; any other controller is called
+    # from Python at every tick.  Both run the same compiled halves of the tick, so the
+    # law behind the protocol gives the same trajectory, bit for bit, with noise,
+    # latency, gusts, the wall and its sensor all on.
+    veh = Hexarotor.betax()
+    ctrl = controller(veh, K_o=(0.8, 0.8, 0.5), H_B_CS=veh.H_B_CS_tip)
+    env = Environment(
+        wall=Wall(point=(1.0, 0.0, 0.0), normal=(-1.0, 0.0, 0.0)),
+        wind=Wind(mean=(0.5, 0.2, 0.0), gust_std=0.5, correlation_time=0.5),
+    )
+    H0 = se3.make_pose(se3.rot_z(0.1), [[0.45, 0.0, 0.0], [0.4, 0.1, 0.0]])
+    kw = dict(
+        reference=se3.make_pose(xi=[1.3, 0.05, 0]),
+        environment=env,
+        n=2,
+        sensing=Sensing(position_noise=1e-3, attitude_noise=2e-3, gyro_noise=0.01, latency=0.02),
+        seed=3,
+    )
+    a = Simulator(veh, ctrl, **kw).run(4.0, H0=H0)
+    b = Simulator(veh, Wrapped(ctrl), **kw).run(4.0, H0=H0)
+    assert a.series["contact"][:, :, 0].max() > 1.0  # it touched the wall
+    for key in ("H", "P", "W_des", "lam", "pwm", "f_meas", "ft_meas", "contact"):
+        np.testing.assert_array_equal(a.series[key], b.series[key], err_msg=key)
+    # only the EB-PBC run keeps the closed-loop energy
+    assert "balance" in a.series and "balance" not in b.series
+    np.testing.assert_allclose(a.series["balance_phys"], b.series["balance_phys"], atol=0)
+
+
+class Recorder(Wrapped):
+    """Keeps what the controller was given."""
+
+    def __init__(self, ctrl):
+        super().__init__(ctrl)
+        self.H = []
+
+    def wrench(self, H_IB, T_B, H_ID):
+        self.H.append(H_IB.copy())
+        return super().wrench(H_IB, T_B, H_ID)
+
+
+def test_the_estimate_is_the_state_latency_ticks_ago():
+    veh = Hexarotor.betax()
+    rec = Recorder(controller(veh))
+    H0 = se3.make_pose(se3.rot_x(0.3), [0.3, -0.2, 0.1])
+    res = Simulator(veh, rec, sensing=Sensing(latency=0.03)).run(1.0, H0=H0)
+    Hm = np.array(rec.H)[:, 0]
+    H = res.series["H"][:, 0]
+    assert len(Hm) == len(H) == 101
+    np.testing.assert_array_equal(Hm[3:], H[:-3])  # 3 ticks of 10 ms
+    np.testing.assert_array_equal(Hm[:3], np.broadcast_to(H[0], (3, 4, 4)))  # before: the first
+
+
+class DestabiliseFirst(Wrapped):
+    """EB-PBC for every vehicle but the first, which gets energy pumped in."""
+
+    def wrench(self, H_IB, T_B, H_ID):
+        W = np.array(super().wrench(H_IB, T_B, H_ID))
+        W[0] = 5.0 * T_B[0]
+        W[0, 5] += 1.73 * 9.81
+        return W
+
+
+def test_a_diverging_vehicle_stops_alone():
+    veh = Hexarotor.betax()
+    ctrl = DestabiliseFirst(controller(veh))
+    H0 = se3.make_pose(np.eye(3), [[0.0, 0.0, 0.0], [0.3, 0.0, 0.0]])
+    T0 = [[0, 0, 0, 0.5, 0, 0], [0, 0, 0, 0, 0, 0]]
+    res = Simulator(veh, ctrl, n=2).run(60.0, H0=H0, T0=T0)
+    assert res.status_of(0).name.startswith("DIVERGED") and res.status_of(1).name == "FINISHED"
+    assert res.fail_time[0] < 60.0 and np.isnan(res.fail_time[1])
+    assert res.t[-1] == pytest.approx(60.0)
+    # the first vehicle's log ends where it stopped: later rows repeat its last one
+    H = res.series["H"][:, 0]
+    k = int(np.argmax(np.all(H == H[-1], axis=(1, 2))))
+    assert 10 < k < len(H) - 10
+    assert res.summary(1)["final_position_error_m"] < 1e-3
+    assert "diverged" in res.reason(0) and "finished" in res.reason(1)
 
 
 def test_wall_sensor_reads_the_contact_wrench():

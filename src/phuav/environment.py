@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._jit import core, local
 from ._kernel import (
     E_DLIN,
     E_DQUAD,
@@ -182,56 +183,96 @@ class Environment:
 
 
 class GustState:
-    """Seeded gust generator for N vehicles, advanced once per controller tick."""
+    """Seeded gusts for N vehicles: ``u_{k+1} = a u_k + σ √(1 − a²) n_k`` once per tick.
+
+    The update runs in the compiled loop (:func:`_gust_advance`); this holds
+    the initial gusts (drawn from the stationary N(0, σ²)), the filter's
+    coefficients and the generator, which draws (N, 3) per tick.
+    """
 
     def __init__(self, wind: Wind | None, n: int, dt: float, rng: np.random.Generator):
         self.wind = wind
         self.rng = rng
         self.u = np.zeros((n, 3))
-        if wind is not None and wind.gust_std > 0:
+        self.mean = np.zeros(3) if wind is None else np.asarray(wind.mean, dtype=np.float64)
+        self.active = wind is not None and wind.gust_std > 0
+        self.a = 1.0
+        self.b = 0.0
+        if self.active:
             self.u = wind.gust_std * rng.standard_normal((n, 3))
             self.a = float(np.exp(-dt / wind.correlation_time))
+            self.b = wind.gust_std * float(np.sqrt(1.0 - self.a**2))
 
-    def velocity(self) -> np.ndarray:
-        """Current wind velocity in Ψ_I, (N, 3)."""
-        if self.wind is None:
-            return self.u
-        return np.asarray(self.wind.mean) + self.u
+    @property
+    def n_kinds(self) -> int:
+        return 1 if self.active else 0
 
-    def advance(self):
-        w = self.wind
-        if w is not None and w.gust_std > 0:
-            n = self.rng.standard_normal(self.u.shape)
-            self.u = self.a * self.u + w.gust_std * np.sqrt(1.0 - self.a**2) * n
+    def draw(self, n_ticks: int, n: int) -> np.ndarray:
+        """Standard-normal draws for ``n_ticks`` ticks, (n_ticks, n_kinds, n, 3)."""
+        return self.rng.standard_normal((n_ticks, self.n_kinds, n, 3))
+
+
+@core
+def _gust_advance(u, a, b, n):
+    """u ← a u + b n, the first-order gust filter of :class:`Wind` (one vehicle)."""
+    for i in range(3):
+        u[i] = a * u[i] + b * n[i]
 
 
 class SensorState:
-    """The wall sensor's 6-axis reading: true wrench + bias + noise, low-passed."""
+    """The wall sensor's settings for N vehicles: bias, noise streams, filter.
+
+    The reading itself is :func:`_sensor_read_into`, run by the compiled loop;
+    the generator draws, per tick, torque noise then force noise, each (N, 3),
+    for the noises that are on.
+    """
 
     def __init__(self, wall: Wall | None, n: int, dt: float, rng: np.random.Generator):
         self.wall = wall
         self.sensor = wall.sensor if wall is not None else ForceSensor(0.0, torque_noise_std=0.0)
         self.rng = rng
-        self.y = None
-        fc = self.sensor.cutoff_hz
-        self.alpha = 1.0 if fc <= 0 else 1.0 - float(np.exp(-2 * np.pi * fc * dt))
-
-    def true_wrench(self, F_on_vehicle: np.ndarray, p_tip: np.ndarray) -> np.ndarray:
-        """Wrench (τ, f) of the tip on the wall at the wall's point, Ψ_I axes, (N, 6)."""
-        f = -np.asarray(F_on_vehicle)
-        p_w = np.zeros(3) if self.wall is None else np.asarray(self.wall.point)
-        return np.concatenate([np.cross(p_tip - p_w, f), f], axis=-1)
-
-    def read(self, F_on_vehicle: np.ndarray, p_tip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The sensor's (N, 6) reading and the normal force it implies, (N,)."""
         s = self.sensor
-        z = self.true_wrench(F_on_vehicle, p_tip)
-        z[:, :3] += s.torque_bias
-        z[:, 3:] += s.bias
-        if s.torque_noise_std > 0:
-            z[:, :3] += s.torque_noise_std * self.rng.standard_normal(z[:, :3].shape)
-        if s.noise_std > 0:
-            z[:, 3:] += s.noise_std * self.rng.standard_normal(z[:, 3:].shape)
-        self.y = z if self.y is None else self.y + self.alpha * (z - self.y)
-        n = np.zeros(3) if self.wall is None else -np.asarray(self.wall.normal)
-        return self.y, self.y[:, 3:] @ n
+        fc = s.cutoff_hz
+        self.alpha = 1.0 if fc <= 0 else 1.0 - float(np.exp(-2 * np.pi * fc * dt))
+        self.bias = np.array([s.torque_bias] * 3 + [s.bias] * 3, dtype=np.float64)
+        self.sig = np.array([s.torque_noise_std, s.noise_std], dtype=np.float64)
+        self.n_kinds = int(np.count_nonzero(self.sig > 0))
+        self.slots = np.full(2, -1.0)
+        self.slots[self.sig > 0] = np.arange(self.n_kinds)
+
+    def draw(self, n_ticks: int, n: int) -> np.ndarray:
+        """Standard-normal draws for ``n_ticks`` ticks, (n_ticks, n_kinds, n, 3)."""
+        return self.rng.standard_normal((n_ticks, self.n_kinds, n, 3))
+
+
+@core
+def _sensor_read_into(env, F, p_tip, bias, sig, slots, nz, alpha, first, y):
+    """One tick of the wall sensor of one vehicle; returns the measured normal force.
+
+    The true reading is the wrench (τ, f) of the tip on the wall at the wall's
+    point, Ψ_I axes: f = −F (F the contact force on the vehicle), τ = (p_tip −
+    p_w) × f; plus ``bias`` (6,) and noise ``sig`` = (σ_τ, σ_f) on each axis;
+    low-passed ``y ← y + α (z − y)`` (``first``: y = z).  The normal force is
+    f·(−n).  With no wall, env's point and normal are zero.
+    """
+    z = local(6)
+    f0, f1, f2 = -F[0], -F[1], -F[2]
+    a0 = p_tip[0] - env[E_WP]
+    a1 = p_tip[1] - env[E_WP + 1]
+    a2 = p_tip[2] - env[E_WP + 2]
+    z[0] = a1 * f2 - a2 * f1
+    z[1] = a2 * f0 - a0 * f2
+    z[2] = a0 * f1 - a1 * f0
+    z[3] = f0
+    z[4] = f1
+    z[5] = f2
+    for i in range(6):
+        z[i] += bias[i]
+    for part in range(2):
+        j = int(slots[part])
+        if j >= 0:
+            for i in range(3):
+                z[3 * part + i] += sig[part] * nz[j, i]
+    for i in range(6):
+        y[i] = z[i] if first else y[i] + alpha * (z[i] - y[i])
+    return -(y[3] * env[E_WN] + y[4] * env[E_WN + 1] + y[5] * env[E_WN + 2])

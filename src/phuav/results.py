@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import enum
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from . import _kernel as K
 from . import se3
+from ._jit import JIT, core, local
+from .dynamics import _twist_into
+from .se3 import _so3_log_into
 from .vehicle import per_vehicle
 
 __all__ = ["Result", "RunStats", "Status", "derive_energies", "energy_constants"]
@@ -54,24 +59,9 @@ class Result:
 
     # ------------------------------------------------------------ build
     @classmethod
-    def from_series(
-        cls,
-        s,
-        *,
-        status,
-        fail_time,
-        vehicles,
-        controllers,
-        wall,
-        potential,
-        m_hat,
-        g,
-        meta,
-        stats=None,
-        balance0=None,
-    ):
-        consts = energy_constants(vehicles, controllers, wall, m_hat, g)
-        s.update(derive_energies(s, consts, potential, balance0))
+    def from_series(cls, s, *, status, fail_time, vehicles, consts, potential, meta, stats):
+        """A Result from the simulator's log ``s`` (derived energies are added)."""
+        s.update(derive_energies(s, consts, potential))
         lim = (
             per_vehicle(vehicles, lambda v: v.thrust_min),
             per_vehicle(vehicles, lambda v: v.thrust_max),
@@ -188,10 +178,7 @@ class Result:
         Errors are those of the centre of stiffness Ψ_CS against the set-point
         Ψ_D (the body in motion control, the tip in interaction).
         """
-        st = self.stats
-        if st is None:
-            st = RunStats.of_series(self.series)
-        return st.summary(vehicle, self.reason(vehicle))
+        return self.stats.summary(vehicle, self.reason(vehicle))
 
     # ------------------------------------------------------------ files
     def save(
@@ -257,17 +244,85 @@ def _json_default(o):
     return str(o)
 
 
-def energy_constants(vehicles, controllers, wall, m_hat, g) -> dict:
-    """Per-vehicle constants of :func:`derive_energies`, gathered once."""
+def energy_constants(veh, env, ctrl, m_hat, has_ctrl) -> dict:
+    """Per-vehicle constants of :func:`derive_energies`: the kernel's packed
+    vehicle rows (N, V_SIZE, gravity included), environment rows (N, E_SIZE),
+    controller rows (N, C_SIZE) and the controller's mass m̂ (N,)."""
+    from .controller import C_HCS
+
     return {
-        "I6inv": np.linalg.inv(per_vehicle(vehicles, lambda v: v.inertia)),
-        "m": per_vehicle(vehicles, lambda v: v.mass),
-        "r_E": per_vehicle(vehicles, lambda v: v.H_B_E[:3, 3]),
-        "H_B_CS": None if controllers is None else per_vehicle(controllers, lambda c: c.H_B_CS),
-        "m_hat": m_hat,
-        "g": g,
-        "wall": wall,
+        "veh": veh,
+        "env": env,
+        "m_hat": np.zeros(len(veh)) if m_hat is None else np.asarray(m_hat, dtype=np.float64),
+        "has_ctrl": bool(has_ctrl),
+        "H_B_CS": ctrl[:, C_HCS : C_HCS + 16].reshape(-1, 4, 4) if has_ctrl else None,
     }
+
+
+#: Columns of :func:`_energy_terms`'s output.
+EN_KIN, EN_PHYS, EN_WALL, EN_BALP, EN_HCL, EN_BAL = range(6)
+
+
+@core
+def _energy_terms(H, P, acc, E_ref, Hp, veh, env, m_hat, has_ctrl, out):
+    """The energies of one vehicle at one instant (J), into ``out`` (6,).
+
+    E_kin = ½ Pᵀ I⁻¹ P; H_phys = E_kin + m g z; V_wall = ½ k max(d, 0)²; the
+    physical balance H_phys − E_act − E_wind − E_ext + E_wall_work; with an
+    EB-PBC controller (potential ``Hp`` (33), mass m̂) H_cl = E_kin + H_p +
+    (m − m̂) g z and the closed-loop balance H_cl + V_wall + E_damp + E_contact
+    − E_wind − E_mismatch − E_ext − E_ref (see :mod:`phuav.simulator`).  Both
+    balances are raw: the caller subtracts their values at t = 0.
+    """
+    Jinv = local((3, 3))
+    for a in range(3):
+        for b in range(3):
+            Jinv[a, b] = veh[K.V_JINV + 3 * a + b]
+    T = local(6)
+    m = veh[K.V_M]
+    g = veh[K.V_G]
+    _twist_into(Jinv, m, P, T)
+    ek = 0.0
+    for a in range(6):
+        ek += P[a] * T[a]
+    ek *= 0.5
+    z = H[2, 3]
+    hphys = ek + m * g * z
+    V = 0.0
+    if env[K.E_WALL] > 0.5:
+        d = K._gap(env, H, veh[K.V_RE : K.V_RE + 3])
+        if d > 0.0:
+            V = 0.5 * env[K.E_WK] * d * d
+    out[EN_KIN] = ek
+    out[EN_PHYS] = hphys
+    out[EN_WALL] = V
+    out[EN_BALP] = hphys - acc[K.ACC_ACT] - acc[K.ACC_WIND] - acc[K.ACC_EXT] + acc[K.ACC_CWORK]
+    if has_ctrl:
+        hcl = ek + Hp + (m - m_hat) * g * z
+        out[EN_HCL] = hcl
+        out[EN_BAL] = (
+            hcl
+            + V
+            + acc[K.ACC_DAMP]
+            + acc[K.ACC_CDISS]
+            - acc[K.ACC_WIND]
+            - acc[K.ACC_MISM]
+            - acc[K.ACC_EXT]
+            - E_ref
+        )
+    else:
+        out[EN_HCL] = np.nan
+        out[EN_BAL] = np.nan
+
+
+@njit(**JIT)
+def _energies_series(H, P, acc, E_ref, Hp, veh, env, m_hat, has_ctrl, out):
+    for k in range(H.shape[0]):
+        for i in range(H.shape[1]):
+            _energy_terms(
+                H[k, i], P[k, i], acc[k, i], E_ref[k, i], Hp[k, i], veh[i], env[i], m_hat[i],
+                has_ctrl, out[k, i],
+            )  # fmt: skip
 
 
 def derive_energies(s, c, potential, balance0=None) -> dict:
@@ -276,143 +331,145 @@ def derive_energies(s, c, potential, balance0=None) -> dict:
     ``c`` holds the constants of :func:`energy_constants`.  ``balance`` is the
     closed-loop balance of the simulator's docstring and ``balance_phys`` the
     physical one, both relative to their value at t = 0 (``balance0`` gives
-    those initial values when the samples do not start there).
+    those initial values, (N,) each, when the samples do not start there).
     """
-    out = {}
-    T = (c["I6inv"] @ s["P"][..., None])[..., 0]
-    out["E_kin"] = 0.5 * np.sum(s["P"] * T, axis=-1)
-    m, g, wall = c["m"], c["g"], c["wall"]
-    z = s["H"][..., 2, 3]
-    out["H_phys"] = out["E_kin"] + m * g * z
-    acc = s["acc"]
-    V = np.zeros_like(z)
-    if wall is not None:
-        p_tip = s["H"][..., :3, 3] + (s["H"][..., :3, :3] @ c["r_E"][..., None])[..., 0]
-        V = wall.storage(wall.penetration(p_tip))
-    out["V_wall"] = V
-    bal_phys = (
-        out["H_phys"]
-        - acc[..., K.ACC_ACT]
-        - acc[..., K.ACC_WIND]
-        - acc[..., K.ACC_EXT]
-        + acc[..., K.ACC_CWORK]
+    H = np.ascontiguousarray(s["H"])
+    Kn = H.shape[:2]
+    has = c["has_ctrl"] and potential is not None
+    Hp = np.ascontiguousarray(np.broadcast_to(potential, Kn)) if has else np.zeros(Kn)
+    e = np.empty(Kn + (6,))
+    _energies_series(
+        H,
+        np.ascontiguousarray(s["P"]),
+        np.ascontiguousarray(s["acc"]),
+        np.ascontiguousarray(np.broadcast_to(s["E_ref"], Kn)),
+        Hp,
+        c["veh"],
+        c["env"],
+        c["m_hat"],
+        has,
+        e,
     )
+    out = {"E_kin": e[..., EN_KIN], "H_phys": e[..., EN_PHYS], "V_wall": e[..., EN_WALL]}
     b0 = balance0 or {}
-    out["balance_phys"] = bal_phys - b0.get("balance_phys", bal_phys[:1])
-    if potential is not None:
-        out["H_p"] = potential
-        out["H_cl"] = out["E_kin"] + potential + (m - c["m_hat"]) * g * z
-        bal = (
-            out["H_cl"]
-            + V
-            + acc[..., K.ACC_DAMP]
-            + acc[..., K.ACC_CDISS]
-            - acc[..., K.ACC_WIND]
-            - acc[..., K.ACC_MISM]
-            - acc[..., K.ACC_EXT]
-            - s["E_ref"]
-        )
-        out["balance"] = bal - b0.get("balance", bal[:1])
+    bp = e[..., EN_BALP]
+    out["balance_phys"] = bp - b0.get("balance_phys", bp[:1])
+    if has:
+        out["H_p"] = Hp
+        out["H_cl"] = e[..., EN_HCL]
+        b = e[..., EN_BAL]
+        out["balance"] = b - b0.get("balance", b[:1])
     if c["H_B_CS"] is not None:
         # the set-point is that of the centre of stiffness (the tip in interaction)
-        out["H_CS"] = s["H"] @ c["H_B_CS"]
+        out["H_CS"] = H @ c["H_B_CS"]
     return out
 
 
-class RunStats:
-    """Running headline numbers of N runs, updated with blocks of samples.
+#: Columns of a :class:`RunStats` row.
+(
+    ST_MAXPOS,
+    ST_FINPOS,
+    ST_MAXATT,
+    ST_FINATT,
+    ST_MAXF,
+    ST_FINF,
+    ST_LASTBAD,
+    ST_FINBAD,
+    ST_ANYBAD,
+    ST_MAXBAL,
+    ST_MAXHCL,
+    ST_TLAST,
+) = range(12)
+ST_SIZE = 12
+POS_TOL = 0.05
+ATT_TOL_DEG = 2.0
 
-    One implementation serves both a full log (one update with all samples)
-    and a run that keeps no log (an update per tick, ``record="summary"``).
+
+@core
+def _stats_update(st, sat_time, t, H_CS, HID, force, sat_lo, sat_hi, w, has_bal, bal, Hcl):
+    """Fold one sample of one vehicle into its :class:`RunStats` row ``st``.
+
+    Errors are those of the centre of stiffness H_CS against the set-point
+    HID: |p_CS − p_D| and the angle of R_Dᵀ R_CS (degrees); a rotor counts
+    as saturated for ``w`` seconds when either flag is set.
+    """
+    e_pos = 0.0
+    for a in range(3):
+        d = H_CS[a, 3] - HID[a, 3]
+        e_pos += d * d
+    e_pos = math.sqrt(e_pos)
+    Re = local((3, 3))
+    for a in range(3):
+        for b in range(3):
+            Re[a, b] = HID[0, a] * H_CS[0, b] + HID[1, a] * H_CS[1, b] + HID[2, a] * H_CS[2, b]
+    r = local(3)
+    _so3_log_into(Re, r)
+    e_att = math.degrees(math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]))
+    st[ST_MAXPOS] = max(st[ST_MAXPOS], e_pos)
+    st[ST_MAXATT] = max(st[ST_MAXATT], e_att)
+    st[ST_MAXF] = max(st[ST_MAXF], force)
+    st[ST_FINPOS] = e_pos
+    st[ST_FINATT] = e_att
+    st[ST_FINF] = force
+    for k in range(sat_time.shape[0]):
+        if sat_lo[k] > 0.5 or sat_hi[k] > 0.5:
+            sat_time[k] += w
+    bad = e_pos > POS_TOL or e_att > ATT_TOL_DEG
+    if bad:
+        st[ST_LASTBAD] = max(st[ST_LASTBAD], t)
+        st[ST_ANYBAD] = 1.0
+    st[ST_FINBAD] = 1.0 if bad else 0.0
+    st[ST_TLAST] = t
+    if has_bal:
+        b = abs(bal)
+        if not (st[ST_MAXBAL] >= b):  # NaN (no sample yet) or smaller
+            st[ST_MAXBAL] = b
+        h = abs(Hcl)
+        if not (st[ST_MAXHCL] >= h):
+            st[ST_MAXHCL] = h
+
+
+class RunStats:
+    """Headline numbers of N runs, folded in sample by sample by :func:`_stats_update`.
+
+    The simulator keeps them at every controller tick, whatever it logs.
     Settling time: the first sample time after which the position error stays
     below :attr:`POS_TOL` (m) and the attitude error below :attr:`ATT_TOL_DEG`.
     """
 
-    POS_TOL = 0.05
-    ATT_TOL_DEG = 2.0
+    POS_TOL = POS_TOL
+    ATT_TOL_DEG = ATT_TOL_DEG
 
-    def __init__(self, n: int, n_rotors: int):
-        self.max_pos = np.zeros(n)
-        self.final_pos = np.zeros(n)
-        self.max_att = np.zeros(n)
-        self.final_att = np.zeros(n)
-        self.max_force = np.zeros(n)
-        self.final_force = np.zeros(n)
+    def __init__(self, n: int, n_rotors: int, dt: float = np.nan):
+        self.rows = np.zeros((n, ST_SIZE))
+        self.rows[:, ST_LASTBAD] = -np.inf
+        self.rows[:, ST_MAXBAL] = np.nan
+        self.rows[:, ST_MAXHCL] = np.nan
         self.sat_time = np.zeros((n, n_rotors))
-        self.last_bad = np.full(n, -np.inf)  # time of the last bad sample
-        self.final_bad = np.zeros(n, dtype=bool)
-        self.any_bad = np.zeros(n, dtype=bool)
-        self.t_last = 0.0
-        self.max_balance = np.full(n, np.nan)
-        self.max_H_cl = np.full(n, np.nan)
-        self.dt = np.nan
-
-    def update(self, t, H_CS, HID, force, sat, dt, balance=None, H_cl=None):
-        """Fold in samples: t (K,), poses (K, N, 4, 4), force (K, N), sat (K, N, n)."""
-        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
-        e_pos = np.linalg.norm(H_CS[..., :3, 3] - HID[..., :3, 3], axis=-1)
-        Re = np.swapaxes(HID[..., :3, :3], -1, -2) @ H_CS[..., :3, :3]
-        e_att = np.degrees(np.linalg.norm(se3.so3_log(Re), axis=-1))
-        self.max_pos = np.maximum(self.max_pos, e_pos.max(axis=0))
-        self.max_att = np.maximum(self.max_att, e_att.max(axis=0))
-        self.max_force = np.maximum(self.max_force, force.max(axis=0))
-        self.final_pos, self.final_att, self.final_force = e_pos[-1], e_att[-1], force[-1]
-        w = np.broadcast_to(dt, t.shape)
-        self.sat_time += np.einsum("kni,k->ni", sat.astype(np.float64), w)
-        bad = (e_pos > self.POS_TOL) | (e_att > self.ATT_TOL_DEG)
-        tb = np.where(bad, t[:, None], -np.inf).max(axis=0)
-        self.last_bad = np.maximum(self.last_bad, tb)
-        self.any_bad |= bad.any(axis=0)
-        self.final_bad = bad[-1]
-        self.t_last = float(t[-1])
-        self.dt = float(np.mean(dt)) if np.size(dt) else self.dt
-        if balance is not None:
-            mb = np.abs(balance).max(axis=0)
-            self.max_balance = np.fmax(self.max_balance, mb)
-            self.max_H_cl = np.fmax(self.max_H_cl, np.abs(H_cl).max(axis=0))
-
-    @classmethod
-    def of_series(cls, s) -> RunStats:
-        t = s["t"]
-        N, n = s["sat_lo"].shape[1:]
-        st = cls(N, n)
-        dt = np.diff(t, append=t[-1])
-        H = s["H_CS"] if "H_CS" in s else s["H"]
-        st.update(
-            t,
-            H,
-            s["HID"],
-            s["contact"][..., 0],
-            s["sat_lo"] | s["sat_hi"],
-            dt,
-            s.get("balance"),
-            s.get("H_cl"),
-        )
-        st.dt = float(t[1] - t[0]) if len(t) > 1 else np.nan
-        return st
+        self.dt = dt
 
     def settling_time(self, i: int) -> float:
-        if not self.any_bad[i]:
+        r = self.rows[i]
+        if not r[ST_ANYBAD]:
             return 0.0
-        if self.final_bad[i]:
+        if r[ST_FINBAD]:
             return float("nan")
-        return float(self.last_bad[i] + self.dt)
+        return float(r[ST_LASTBAD] + self.dt)
 
     def summary(self, i: int, reason: str) -> dict:
+        r = self.rows[i]
         out = {
             "reason": reason,
             "settling_time_s": self.settling_time(i),
-            "max_position_error_m": float(self.max_pos[i]),
-            "final_position_error_m": float(self.final_pos[i]),
-            "max_attitude_error_deg": float(self.max_att[i]),
-            "final_attitude_error_deg": float(self.final_att[i]),
-            "max_force_normal_N": float(self.max_force[i]),
-            "final_force_normal_N": float(self.final_force[i]),
+            "max_position_error_m": float(r[ST_MAXPOS]),
+            "final_position_error_m": float(r[ST_FINPOS]),
+            "max_attitude_error_deg": float(r[ST_MAXATT]),
+            "final_attitude_error_deg": float(r[ST_FINATT]),
+            "max_force_normal_N": float(r[ST_MAXF]),
+            "final_force_normal_N": float(r[ST_FINF]),
             "time_saturated_s": [float(x) for x in self.sat_time[i]],
         }
-        if np.isfinite(self.max_balance[i]):
-            out["energy_balance_residual_J"] = float(self.max_balance[i])
-            out["energy_balance_relative"] = float(self.max_balance[i]) / max(
-                1.0, float(self.max_H_cl[i])
-            )
+        if np.isfinite(r[ST_MAXBAL]):
+            out["energy_balance_residual_J"] = float(r[ST_MAXBAL])
+            out["energy_balance_relative"] = float(r[ST_MAXBAL]) / max(1.0, float(r[ST_MAXHCL]))
         return out

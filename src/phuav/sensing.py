@@ -11,12 +11,12 @@ rate ``+ N(0, σ_ω²)`` (the gyro), linear velocity ``+ N(0, σ_v²)``
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import se3
+from ._jit import core, local
+from .se3 import _so3_exp_into
 from .vehicle import _nonneg
 
 __all__ = ["Sensing", "Timing"]
@@ -90,31 +90,78 @@ class Sensing:
         )
 
 
+@core
+def _measure_into(k, H, T, buf, delay, sig, slots, nz, Hm, Tm):
+    """The estimate at tick k of one vehicle: the state ``delay`` ticks ago, corrupted.
+
+    ``buf`` (delay + 1, 22) is the vehicle's ring buffer of past (H, T) (tick j
+    in row j mod (delay + 1); before tick ``delay`` the oldest is tick 0);
+    ``sig`` = (σ_R, σ_p, σ_ω, σ_v) and ``slots`` their rows in the tick's
+    standard-normal draws ``nz`` (n_kinds, 3), −1 for a noise that is off.
+    Attitude noise multiplies on the right: ``R exp(σ_R n)~``.
+    """
+    D = buf.shape[0]
+    w = k % D
+    for a in range(4):
+        for b in range(4):
+            buf[w, 4 * a + b] = H[a, b]
+    for a in range(6):
+        buf[w, 16 + a] = T[a]
+    r = (k - delay) % D if k >= delay else 0
+    for a in range(4):
+        for b in range(4):
+            Hm[a, b] = buf[r, 4 * a + b]
+    for a in range(6):
+        Tm[a] = buf[r, 16 + a]
+    j = int(slots[0])
+    if j >= 0:
+        u = local(3)
+        dR = local((3, 3))
+        R = local((3, 3))
+        for a in range(3):
+            u[a] = sig[0] * nz[j, a]
+        _so3_exp_into(u, dR)
+        for a in range(3):
+            for b in range(3):
+                R[a, b] = Hm[a, b]
+        for a in range(3):
+            for b in range(3):
+                Hm[a, b] = R[a, 0] * dR[0, b] + R[a, 1] * dR[1, b] + R[a, 2] * dR[2, b]
+    j = int(slots[1])
+    if j >= 0:
+        for a in range(3):
+            Hm[a, 3] += sig[1] * nz[j, a]
+    j = int(slots[2])
+    if j >= 0:
+        for a in range(3):
+            Tm[a] += sig[2] * nz[j, a]
+    j = int(slots[3])
+    if j >= 0:
+        for a in range(3):
+            Tm[3 + a] += sig[3] * nz[j, a]
+
+
 class Estimator:
-    """Delays and corrupts the true state for N vehicles (seeded)."""
+    """The estimator's settings for N vehicles: delay in ticks and noise streams.
+
+    The estimate itself is :func:`_measure_into`, run by the compiled loop; the
+    noise is drawn here, a block of ticks at a time, from the seeded generator
+    (per tick: attitude, position, gyro, velocity, each (N, 3), for the noises
+    that are on).
+    """
 
     def __init__(self, sensing: Sensing, control_dt: float, rng: np.random.Generator):
         self.s = sensing
         self.rng = rng
         self.delay = int(round(sensing.latency / control_dt))
-        self.buf: deque = deque(maxlen=self.delay + 1)
+        s = sensing
+        self.sig = np.array(
+            [s.attitude_noise, s.position_noise, s.gyro_noise, s.velocity_noise], dtype=np.float64
+        )
+        self.n_kinds = int(np.count_nonzero(self.sig > 0))
+        self.slots = np.full(4, -1.0)
+        self.slots[self.sig > 0] = np.arange(self.n_kinds)
 
-    def measure(self, H: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        self.buf.append((H.copy(), T.copy()))
-        Hm, Tm = self.buf[0]
-        s = self.s
-        if s.ideal:
-            return Hm, Tm
-        Hm = Hm.copy()
-        Tm = Tm.copy()
-        n = H.shape[0]
-        if s.attitude_noise > 0:
-            dR = se3.so3_exp(s.attitude_noise * self.rng.standard_normal((n, 3)))
-            Hm[:, :3, :3] = Hm[:, :3, :3] @ dR
-        if s.position_noise > 0:
-            Hm[:, :3, 3] += s.position_noise * self.rng.standard_normal((n, 3))
-        if s.gyro_noise > 0:
-            Tm[:, :3] += s.gyro_noise * self.rng.standard_normal((n, 3))
-        if s.velocity_noise > 0:
-            Tm[:, 3:] += s.velocity_noise * self.rng.standard_normal((n, 3))
-        return Hm, Tm
+    def draw(self, n_ticks: int, n: int) -> np.ndarray:
+        """Standard-normal draws for ``n_ticks`` ticks, (n_ticks, n_kinds, n, 3)."""
+        return self.rng.standard_normal((n_ticks, self.n_kinds, n, 3))

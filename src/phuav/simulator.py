@@ -11,8 +11,20 @@ A run alternates, at the controller rate (default 100 Hz, zero-order hold):
 4. the compiled kernel advances the physics by whole RKMK4 steps (default
    1 ms) with motor lag, the wall and the wind at every stage.
 
+All of a tick but the controller is compiled (:mod:`phuav._loop`).  With the
+built-in :class:`EBPBC`, a set-point known in advance (a pose or a
+:class:`~phuav.reference.Schedule`) and no Python environment, the whole loop
+runs compiled, a block of ticks per call, vehicles in parallel; any other
+controller (or a reference given as a function of time, or an
+``Environment(external=...)``) is called from Python at every tick between
+the same compiled halves of the tick, so both give the same numbers.
+
 With ``ideal=True`` the EB-PBC law is evaluated inside the kernel at every
 integrator stage on the true state: no hold, no motor lag, no limits.
+
+The vehicles of a batch are independent: one whose state diverges stops at
+the tick that finds it (its statistics and log end there, later log rows
+repeat its last one), and the run ends when every vehicle has stopped.
 
 Energy bookkeeping (J), checked by the tests: for an EB-PBC controller ::
 
@@ -36,14 +48,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _kernel as K
+from . import _loop as L
 from . import se3
 from .controller import C_M, C_SIZE, EBPBC, _g_wrench
 from .controller import _g_potential as _g_Hp
 from .environment import Environment, GustState, SensorState
 from .reference import Schedule
-from .results import Result, RunStats, derive_energies, energy_constants
+from .results import Result, RunStats, energy_constants
 from .sensing import Estimator, Sensing, Timing
-from .vehicle import Multirotor, allocate, per_vehicle
+from .vehicle import Multirotor, allocation_rows, per_vehicle
 
 __all__ = ["Simulator", "simulate_closed_loop"]
 
@@ -153,14 +166,22 @@ class Simulator:
         return np.broadcast_to(r, (self.N, 4, 4))
 
     def _references(self, times: np.ndarray):
-        """Set-points at every tick, (K, 4, 4) or (K, N, 4, 4), when cheaply known."""
+        """Set-points known before the run, (K+1, 1, 4, 4) (one per tick) or
+        (1, 1 or N, 4, 4) (constant); None for a function of time."""
         r = self.reference
         if isinstance(r, Schedule):
-            return r.poses(times)
-        if not callable(r):
-            R = se3.check_pose(np.asarray(r, dtype=np.float64), "reference")
-            return np.broadcast_to(R, (len(times),) + R.shape)
-        return None
+            return np.ascontiguousarray(np.asarray(r.poses(times), dtype=np.float64)[:, None])
+        if callable(r):
+            return None
+        R = se3.check_pose(np.asarray(r, dtype=np.float64), "reference")
+        if R.ndim == 2:
+            return np.ascontiguousarray(R[None, None])
+        if R.shape != (self.N, 4, 4):
+            raise ValueError(
+                f"reference must be one pose (4, 4) or one per vehicle ({self.N}, 4, 4); "
+                f"got shape {R.shape}"
+            )
+        return np.ascontiguousarray(R[None])
 
     def run(
         self,
@@ -192,6 +213,7 @@ class Simulator:
         tm = self.timing
         dt_c = tm.control_dt
         n_ticks = int(round(duration / dt_c))
+        log_every = int(log_every)
         # order="C": a copy of a broadcast view would otherwise put the vehicle index
         # innermost, which compiles a second, slower kernel layout
         H = np.array(
@@ -209,18 +231,15 @@ class Simulator:
             g = self._pbc[0].g if self._pbc else 9.81
         veh[:, K.V_G] = g
         I6 = per_vehicle(self.vehicles, lambda v: v.inertia)
-        I6inv = np.linalg.inv(I6)
-        P = np.einsum("nij,nj->ni", I6, T0)
+        P = np.ascontiguousarray(np.einsum("nij,nj->ni", I6, T0))
         am = self.vehicles if self.allocation_model is None else [self.allocation_model] * N
-        M_true = per_vehicle(self.vehicles, lambda v: v.allocation_matrix)
-        M = per_vehicle(am, lambda v: v.allocation_matrix)
-        Mp = per_vehicle(am, lambda v: v.allocation_pinv)
-        lo = per_vehicle(am, lambda v: v.thrust_min)
-        hi = per_vehicle(am, lambda v: v.thrust_max)
-        kf = rot[:, :, K.R_KF]
-        om_idle = per_vehicle(self.vehicles, lambda v: v.omega_idle)
-        om_max = per_vehicle(self.vehicles, lambda v: v.omega_max)
-        pwm = self.vehicles[0].pwm
+        alm = allocation_rows(
+            per_vehicle(am, lambda v: v.allocation_matrix),
+            per_vehicle(am, lambda v: v.allocation_pinv),
+            per_vehicle(am, lambda v: v.thrust_min),
+            per_vehicle(am, lambda v: v.thrust_max),
+        )
+        nr = rot.shape[1]
         has_ctrl = self._pbc is not None
         ctrl = per_vehicle(self._pbc, lambda c: c.params) if has_ctrl else np.zeros((N, C_SIZE))
         m_hat = ctrl[:, C_M] if has_ctrl else None
@@ -228,169 +247,139 @@ class Simulator:
         rng = np.random.default_rng(self.seed)
         rng_wind, rng_sense, rng_force = rng.spawn(3)
         gust = GustState(self.environment.wind, N, dt_c, rng_wind)
-        wall = self.environment.wall
-        fsensor = SensorState(wall, N, dt_c, rng_force)
-        r_E = per_vehicle(self.vehicles, lambda v: v.H_B_E[:3, 3])
+        fsensor = SensorState(self.environment.wall, N, dt_c, rng_force)
         est = Estimator(self.sensing, dt_c, rng_sense)
         ext = self.environment.external
+        summary_only = record == "summary"
+
+        # the loop's settings (see phuav._loop)
+        gp = np.zeros(L.G_SIZE)
+        gp[L.G_DT_C] = dt_c
+        gp[L.G_H] = tm.physics_dt
+        gp[L.G_NSUB] = tm.substeps
+        gp[L.G_NTICKS] = n_ticks
+        gp[L.G_LOGEVERY] = log_every
+        gp[L.G_SUMMARY] = summary_only
+        gp[L.G_IDEAL] = self.ideal
+        gp[L.G_HASCTRL] = has_ctrl
+        gp[L.G_DELAY] = est.delay
+        gp[L.G_SIG : L.G_SIG + 4] = est.sig
+        streams = [] if self.ideal else [est]  # the ideal loop measures nothing
+        gp[L.G_NZE : L.G_NZE + 4] = -1.0 if self.ideal else est.slots
+        ke = 0 if self.ideal else est.n_kinds
+        gp[L.G_WMEAN : L.G_WMEAN + 3] = gust.mean
+        gp[L.G_GA] = gust.a
+        gp[L.G_GB] = gust.b
+        gp[L.G_NZG] = ke if gust.active else -1.0
+        streams.append(gust)
+        gp[L.G_SBIAS : L.G_SBIAS + 6] = fsensor.bias
+        gp[L.G_SSIG : L.G_SSIG + 2] = fsensor.sig
+        sl = fsensor.slots
+        gp[L.G_NZS : L.G_NZS + 2] = np.where(sl >= 0, sl + ke + gust.n_kinds, -1.0)
+        gp[L.G_SALPHA] = fsensor.alpha
+        streams.append(fsensor)
+        n_kinds = sum(st.n_kinds for st in streams)
+
+        # state
         acc = np.zeros((N, K.ACC_SIZE))
         held = np.zeros((N, K.HELD_SIZE))
         status = np.zeros(N, dtype=np.int64)
         contact = np.zeros((N, 7))
-        wr = np.zeros((N, rot.shape[1]))
-        parallel = self.parallel if self.parallel is not None else N >= 64
-        advance = K.advance_parallel if parallel else K.advance_serial
-        E_ref = np.zeros(N)
-        HID_prev = None
+        wr = np.zeros((N, nr))
+        HIDc = np.zeros((N, 4, 4))
+        Tt = np.zeros((N, 6))
+        Hm = np.zeros((N, 4, 4))
+        Tm = np.zeros((N, 6))
+        W = np.zeros((N, 6))
+        Ext = np.zeros((N, 6))
+        Y = np.zeros((N, L.Y_SIZE))
+        Yr = np.zeros((N, L.YR_SIZE, nr))
+        S = np.zeros((N, L.S_SIZE))
+        S[:, L.S_FAIL] = np.nan
+        S[:, L.S_STOP] = -1.0
+        S[:, L.S_LOGK] = -1.0
+        S[:, L.S_GU : L.S_GU + 3] = gust.u
+        stats = RunStats(N, nr, dt_c)
+        buf = np.zeros((N, est.delay + 1, 22))
+        n_log = 2 if summary_only else n_ticks // log_every + 2
+        LG = np.zeros((n_log, N, L.L_SIZE))
+        LR = np.zeros((n_log, N, L.LR_SIZE, nr))
+
         times = np.arange(n_ticks + 1) * dt_c
         refs = self._references(times)
-        if refs is not None:
-            moved = np.zeros(n_ticks + 1, dtype=bool)
-            moved[1:] = np.any(refs[1:] != refs[:-1], axis=tuple(range(1, refs.ndim)))
-        summary_only = record == "summary"
-        log = _Log(2 if summary_only else n_ticks // log_every + 2)
-        consts = energy_constants(self.vehicles, self._pbc, wall, m_hat, g)
-        stats = RunStats(N, rot.shape[1]) if summary_only else None
-        balance0 = None
-        fail_t = np.full(N, np.nan)
-        t = 0.0
-
-        def step(nsub):
-            advance(
-                H,
-                P,
-                wr,
-                acc,
-                veh,
-                rot,
-                ctrl,
-                HID,
-                env,
-                held,
-                w_cmd,
-                tm.physics_dt,
-                nsub,
-                self.ideal,
-                has_ctrl,
-                status,
-                contact,
-            )
-
-        for k in range(n_ticks + 1):
-            t = times[k]
-            T = np.einsum("nij,nj->ni", I6inv, P)
-            if refs is not None:
-                changed = bool(moved[k])
-                if HID_prev is None or changed:  # else the held set-point object is reused
-                    HID = np.array(np.broadcast_to(refs[k], (N, 4, 4)), order="C")
+        fused = has_ctrl and ext is None and refs is not None
+        if fused:
+            par = self.parallel if self.parallel is not None else N >= 2
+            run_block = L.run_block_parallel if par else L.run_block_serial
+        else:
+            par = self.parallel if self.parallel is not None else N >= 64
+            begin = L.begin_parallel if par else L.begin_serial
+            end = L.end_parallel if par else L.end_serial
+        # ticks per call: bounded by the noise drawn ahead (~32 MB) and by the work
+        # between progress reports (~2e7 vehicle-steps)
+        per_tick = max(1, n_kinds * 3 * N)
+        block = min(
+            n_ticks + 1, max(1, 4_000_000 // per_tick), max(1, 20_000_000 // (N * tm.substeps))
+        )
+        k0 = 0
+        while k0 <= n_ticks:
+            k1 = min(n_ticks + 1, k0 + block)
+            parts = [st.draw(k1 - k0, N) for st in streams if st.n_kinds]
+            noise = np.concatenate(parts, axis=1) if parts else np.zeros((k1 - k0, 0, N, 3))
+            if fused:
+                run_block(
+                    k0, k1, refs, noise, H, P, wr, acc, held, contact, status, HIDc, Tt, Hm, Tm,
+                    W, Ext, Y, Yr, S, stats.rows, stats.sat_time, buf, LG, LR, veh, rot, alm,
+                    ctrl, env, gp,
+                )  # fmt: skip
+                if progress is not None:
+                    progress(min(k1, n_ticks) * dt_c)
             else:
-                HID = np.array(self._reference(t), order="C")
-                changed = HID_prev is not None and not np.array_equal(HID, HID_prev)
-            if changed and has_ctrl:
-                E_ref += _g_Hp(ctrl, H, HID) - _g_Hp(ctrl, H, HID_prev)
-            HID_prev = HID
-            if self.ideal:
-                W_des = _g_wrench(ctrl, H, T, HID)
-            else:
-                Hm, Tm = est.measure(H, T)
-                if has_ctrl:
-                    W_des = _g_wrench(ctrl, Hm, Tm, HID)
-                else:
-                    W_des = np.asarray(self.controller.wrench(Hm, Tm, HID), dtype=np.float64)
-                    if W_des.shape != (N, 6):
-                        W_des = np.broadcast_to(W_des, (N, 6))
-            if self.ideal:
-                lam_u = np.einsum("nij,nj->ni", Mp, W_des)
-                lam_cmd = lam_u
-                dW = np.zeros((N, 6))
-                sat_lo = lam_u < lo
-                sat_hi = lam_u > hi
-            else:
-                a = allocate(M, Mp, lo, hi, W_des)
-                lam_cmd, dW, sat_lo, sat_hi = (
-                    a.thrust,
-                    a.delta_wrench,
-                    a.saturated_low,
-                    a.saturated_high,
-                )
-            w_cmd = np.sqrt(np.maximum(lam_cmd, 0.0) / kf)
-            if k == 0:
-                wr[:] = w_cmd  # motors start at their first command (spun up, armed)
-                step(0)
-            lam_act = lam_u if self.ideal else kf * wr * wr
-            pwm_cmd = pwm.percent(w_cmd, om_idle, om_max)
-            held[:, :3] = gust.velocity()
-            if ext is not None:
-                held[:, 3:9] = np.broadcast_to(ext.wrench(t, H, T), (N, 6))
-            held[:, 9:15] = dW
-            p_tip = H[:, :3, 3] + np.einsum("nij,nj->ni", H[:, :3, :3], r_E)
-            ft_meas, f_meas = fsensor.read(contact[:, 4:7], p_tip)
-            last = k == n_ticks or not np.any(status == K.ST_OK)
-            if summary_only:
-                blk = {"H": H[None], "P": P[None], "acc": acc[None], "E_ref": E_ref[None]}
-                pot = _g_Hp(ctrl, H, HID)[None] if has_ctrl else None
-                if balance0 is None:  # the raw balances at t = 0 are the reference
-                    raw = derive_energies(blk, consts, pot, {"balance": 0.0, "balance_phys": 0.0})
-                    balance0 = {key: raw[key] for key in ("balance", "balance_phys") if key in raw}
-                d = derive_energies(blk, consts, pot, balance0)
-                ok_now = (status == K.ST_OK)[None]
-                stats.update(
-                    t,
-                    d.get("H_CS", blk["H"]),
-                    HID[None],
-                    contact[None, :, 0],
-                    (sat_lo | sat_hi)[None] & ok_now[..., None],
-                    0.0 if last else dt_c,
-                    d.get("balance"),
-                    d.get("H_cl"),
-                )
-                stats.dt = dt_c
-            if (k == 0 or last) if summary_only else (k % log_every == 0 or k == n_ticks):
-                log.append(
-                    t=t,
-                    H=H,
-                    T=T,
-                    HID=HID,
-                    P=P,
-                    lam=lam_act,
-                    lam_cmd=lam_cmd,
-                    pwm=pwm_cmd,
-                    W_des=W_des,
-                    dW=dW,
-                    W_act=np.einsum("nij,nj->ni", M_true, lam_act),
-                    acc=acc,
-                    E_ref=E_ref,
-                    contact=contact,
-                    f_meas=f_meas,
-                    ft_meas=ft_meas,
-                    sat_lo=sat_lo,
-                    sat_hi=sat_hi,
-                )
-            if k == n_ticks or not np.any(status == K.ST_OK):
+                for k in range(k0, k1):
+                    t = times[k]
+                    if refs is not None:
+                        ref = refs[k if refs.shape[0] > 1 else 0][None]
+                    else:
+                        ref = np.array(self._reference(t), order="C")[None]
+                    begin(k, k - k0, ref, noise, H, P, HIDc, Tt, Hm, Tm, S, buf, veh, ctrl, gp)
+                    if has_ctrl:
+                        W[:] = (
+                            _g_wrench(ctrl, H, Tt, HIDc)
+                            if self.ideal
+                            else _g_wrench(ctrl, Hm, Tm, HIDc)
+                        )
+                    else:
+                        W[:] = _controller_wrench(self.controller, Hm, Tm, HIDc.copy(), N)
+                    if ext is not None:
+                        Ext[:] = np.broadcast_to(ext.wrench(t, H.copy(), Tt.copy()), (N, 6))
+                    end(
+                        k, k - k0, noise, H, P, wr, acc, held, contact, status, HIDc, Tt, W, Ext,
+                        Y, Yr, S, stats.rows, stats.sat_time, LG, LR, veh, rot, alm, ctrl, env, gp,
+                    )  # fmt: skip
+                    if progress is not None and k < n_ticks:
+                        progress(t + dt_c)
+                    if np.all(S[:, L.S_STOP] >= 0):
+                        break
+            if np.all(S[:, L.S_STOP] >= 0):
                 break
-            st_before = status.copy()
-            step(tm.substeps)
-            newly = (status != K.ST_OK) & (st_before == K.ST_OK)
-            fail_t[newly] = t + dt_c
-            gust.advance()
-            if progress is not None:
-                progress(t + dt_c)
-        series = log.finish()
+            k0 = k1
+        series = _series(LG, LR, S, times, log_every, summary_only, n_ticks)
+        series["pwm"] = self.vehicles[0].pwm.percent(
+            series.pop("w_cmd"),
+            per_vehicle(self.vehicles, lambda v: v.omega_idle),
+            per_vehicle(self.vehicles, lambda v: v.omega_max),
+        )
         pot = None
         if has_ctrl:
             pot = _g_Hp(ctrl[None], series["H"], series["HID"])
         return Result.from_series(
             series,
             stats=stats,
-            balance0=balance0,
             status=status,
-            fail_time=fail_t,
+            fail_time=S[:, L.S_FAIL].copy(),
             vehicles=self.vehicles,
-            controllers=self._pbc,
-            wall=wall,
+            consts=energy_constants(veh, env, ctrl, m_hat, has_ctrl),
             potential=pot,
-            m_hat=m_hat,
-            g=g,
             meta={
                 "ideal": self.ideal,
                 "timing": {"physics_dt": tm.physics_dt, "control_rate": tm.control_rate},
@@ -401,30 +390,58 @@ class Simulator:
         )
 
 
-class _Log:
-    """Preallocated time-major log: each field is (K, N, ...)."""
+def _controller_wrench(controller, Hm, Tm, HID, N) -> np.ndarray:
+    """A protocol controller's desired wrench, checked: (N, 6) finite or broadcastable."""
+    W = np.asarray(controller.wrench(Hm, Tm, HID), dtype=np.float64)
+    try:
+        return np.broadcast_to(W, (N, 6))
+    except ValueError:
+        raise ValueError(
+            f"controller.wrench(H_IB, T_B, H_ID) must return the body wrench (tau, f) with "
+            f"shape (N, 6) = ({N}, 6) or (6,); got shape {W.shape}"
+        ) from None
 
-    def __init__(self, capacity: int):
-        self.cap = capacity
-        self.k = 0
-        self.data: dict[str, np.ndarray] = {}
-        self.t = np.empty(capacity)
 
-    def append(self, t, **arrays):
-        k = self.k
-        for name, v in arrays.items():
-            a = self.data.get(name)
-            if a is None:
-                v = np.asarray(v)
-                a = self.data[name] = np.empty((self.cap,) + v.shape, dtype=v.dtype)
-            a[k] = v
-        self.t[k] = t
-        self.k += 1
+def _series(LG, LR, S, times, log_every, summary_only, n_ticks) -> dict:
+    """The logged rows as time-major series (K, N, ...); vehicles that stopped early
+    keep their last logged row."""
+    n_rows = int(S[:, L.S_LOGK].max()) + 1
+    lg = LG[:n_rows]
+    lr = LR[:n_rows]
+    for i in np.flatnonzero(S[:, L.S_LOGK] < n_rows - 1):
+        j = int(S[i, L.S_LOGK])
+        lg[j + 1 :, i] = lg[j, i]
+        lr[j + 1 :, i] = lr[j, i]
+    if summary_only:
+        t = np.array([0.0, times[int(S[:, L.S_STOP].max())]])[:n_rows]
+    else:
+        t = times[np.minimum(np.arange(n_rows) * log_every, n_ticks)]
+    Kn = lg.shape[:2]
 
-    def finish(self) -> dict:
-        out = {name: a[: self.k] for name, a in self.data.items()}
-        out["t"] = self.t[: self.k].copy()
-        return out
+    def col(a, b, shape=None):
+        shape = (b - a,) if shape is None else shape
+        return np.ascontiguousarray(lg[..., a:b]).reshape(Kn + shape)
+
+    return {
+        "t": t,
+        "H": col(L.L_H, L.L_H + 16, (4, 4)),
+        "T": col(L.L_T, L.L_T + 6),
+        "HID": col(L.L_HID, L.L_HID + 16, (4, 4)),
+        "P": col(L.L_P, L.L_P + 6),
+        "acc": col(L.L_ACC, L.L_ACC + K.ACC_SIZE),
+        "E_ref": col(L.L_EREF, L.L_EREF + 1, ()),
+        "contact": col(L.L_CONTACT, L.L_CONTACT + 7),
+        "W_des": col(L.L_W, L.L_W + 6),
+        "dW": col(L.L_DW, L.L_DW + 6),
+        "W_act": col(L.L_WACT, L.L_WACT + 6),
+        "ft_meas": col(L.L_FT, L.L_FT + 6),
+        "f_meas": col(L.L_FMEAS, L.L_FMEAS + 1, ()),
+        "lam": np.ascontiguousarray(lr[:, :, L.YR_LACT]),
+        "lam_cmd": np.ascontiguousarray(lr[:, :, L.YR_LCMD]),
+        "w_cmd": np.ascontiguousarray(lr[:, :, L.YR_WCMD]),
+        "sat_lo": lr[:, :, L.YR_SLO] > 0.5,
+        "sat_hi": lr[:, :, L.YR_SHI] > 0.5,
+    }
 
 
 def simulate_closed_loop(*args, duration: float, H0=None, T0=None, **kwargs) -> Result:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import se3
+from ._jit import core, gufunc
 
 __all__ = [
     "Rotor",
@@ -33,6 +34,7 @@ __all__ = [
     "Allocation",
     "BETAX",
     "allocate",
+    "allocation_rows",
     "per_vehicle",
 ]
 
@@ -185,19 +187,74 @@ def per_vehicle(objs, fn) -> np.ndarray:
     return np.stack([cache[id(o)] for o in objs])
 
 
+#: Layout of one rotor's row of the packed allocation model (n, A_SIZE): the
+#: rotor's column of M, its row of M⁺, and its thrust limits.
+A_M, A_MP, A_LO, A_HI = 0, 6, 12, 13
+A_SIZE = 14
+
+
+@core
+def _allocate_into(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW):
+    """λ = clip(M⁺ W, λ_min, λ_max), achieved M λ and ΔW_c = M λ − W (Remark 3),
+    for one vehicle; ``alm`` (n, A_SIZE) is its packed model, flags are 1.0/0.0."""
+    n = alm.shape[0]
+    for k in range(n):
+        s = 0.0
+        for j in range(6):
+            s += alm[k, A_MP + j] * W[j]
+        lam_u[k] = s
+        lo = alm[k, A_LO]
+        hi = alm[k, A_HI]
+        lam[k] = min(max(s, lo), hi)
+        sat_lo[k] = 1.0 if s <= lo else 0.0
+        sat_hi[k] = 1.0 if s >= hi else 0.0
+    for i in range(6):
+        s = 0.0
+        for k in range(n):
+            s += alm[k, A_M + i] * lam[k]
+        Wa[i] = s
+        dW[i] = s - W[i]
+
+
+@gufunc(
+    ["void(f8[:,:], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:])"],
+    "(n,a),(m)->(n),(n),(n),(n),(m),(m)",
+)
+def _g_allocate(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW):
+    _allocate_into(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW)
+
+
+def allocation_rows(M, M_pinv, thrust_min, thrust_max) -> np.ndarray:
+    """The packed allocation model (..., n, A_SIZE) read by the compiled allocation."""
+    M = np.asarray(M, dtype=np.float64)
+    Mp = np.asarray(M_pinv, dtype=np.float64)
+    lo = np.asarray(thrust_min, dtype=np.float64)
+    hi = np.asarray(thrust_max, dtype=np.float64)
+    n = M.shape[-1]
+    if M.shape[-2:] != (6, n) or Mp.shape[-2:] != (n, 6):
+        raise ValueError(
+            f"M must be (..., 6, n) and M_pinv (..., n, 6); got {M.shape} and {Mp.shape}"
+        )
+    lead = np.broadcast_shapes(M.shape[:-2], Mp.shape[:-2], lo.shape[:-1], hi.shape[:-1])
+    alm = np.empty(lead + (n, A_SIZE))
+    alm[..., A_M : A_M + 6] = np.swapaxes(M, -1, -2)
+    alm[..., A_MP : A_MP + 6] = Mp
+    alm[..., A_LO] = lo
+    alm[..., A_HI] = hi
+    return alm
+
+
 def allocate(M, M_pinv, thrust_min, thrust_max, W_desired) -> Allocation:
     """λ = M⁺ W clipped to [thrust_min, thrust_max]; ΔW_c = M λ − W (Remark 3).
 
     Batched over leading axes: M (..., 6, n), M_pinv (..., n, 6), limits
-    (..., n), W_desired (..., 6).
+    (..., n), W_desired (..., 6).  The simulator runs the same compiled core.
     """
     W = np.asarray(W_desired, dtype=np.float64)
     if W.shape[-1:] != (6,):
         raise ValueError(f"W_desired must have shape (..., 6); got {W.shape}")
-    lam_u = np.einsum("...ij,...j->...i", M_pinv, W)
-    lam = np.clip(lam_u, thrust_min, thrust_max)
-    Wa = np.einsum("...ij,...j->...i", M, lam)
-    return Allocation(lam, lam_u, lam_u <= thrust_min, lam_u >= thrust_max, Wa, Wa - W)
+    lam, lam_u, lo, hi, Wa, dW = _g_allocate(allocation_rows(M, M_pinv, thrust_min, thrust_max), W)
+    return Allocation(lam, lam_u, lo > 0.5, hi > 0.5, Wa, dW)
 
 
 @dataclass(frozen=True, eq=False)
