@@ -3,15 +3,17 @@
 ``python benchmarks/bench_all.py`` measures, in one run, and prints one table with the
 machine it ran on (and writes it to ``benchmarks/RESULTS.md``):
 
-1. one vehicle: physics steps/s of the compiled kernel alone and of ``Simulator.run`` at
-   the real 100 Hz controller rate, in free flight (``free-flight``) and pushing a wall
-   (``wall-push``: its wall, sensing noise, latency and force sensor, started in contact
-   with the tip set-point held 0.5 m inside the wall, a steady ~6 N push);
+1. one vehicle, in free flight (``free-flight``) and pushing a wall (``wall-push``: its
+   wall, sensing noise, latency and force sensor, started in contact with the tip
+   set-point held 0.5 m inside the wall, a steady ~6 N push): physics steps/s of the
+   physics kernel alone (``phuav._kernel.advance_serial``) and of ``Simulator.run`` at
+   the real 100 Hz controller rate, the whole call and its compiled loop alone;
 2. batches: vehicle-steps/s of one ``Simulator(..., n=N, parallel=True).run(...,
-   record="summary")`` call, the whole call (setup, Python per-tick work: estimator,
-   EB-PBC law, allocation, summary statistics; and the kernel) and the kernel alone;
+   record="summary")`` call, the whole call and its compiled loop alone, with the
+   call's Python time outside the loop (setup, between blocks, Result);
 3. memory per vehicle at N = 100,000 (and 10,000): peak RSS growth of a fresh process
-   (``resource.getrusage``), next to the ``nbytes`` of the arrays the kernel is given;
+   (``resource.getrusage``), next to the ``nbytes`` of the arrays the compiled loop is
+   given (state, statistics, log, a block's noise draws);
 4. the whole-process wall time of ``phuav run free-flight --duration 60 --no-plots``
    (numba cache warm, and cold: an empty ``NUMBA_CACHE_DIR``) against RotorPy's 60 s
    hover step response (``benchmarks/rotorpy_hover.py``, rotorpy 3.0.0 in its own venv,
@@ -20,11 +22,25 @@ machine it ran on (and writes it to ``benchmarks/RESULTS.md``):
    processes and on a loopback Dask ``LocalCluster`` with 2 single-threaded workers.
 
 Asserts nothing.  Figures are medians of the repeats given in the table, after a warm-up
-(compile or load numba's cache).  The kernel is timed on the arrays ``Simulator.run``
-packs: a spy stands in for ``phuav._kernel.advance_*`` during a run and times each call.
-"Py/tick" is the run's time between its first and last kernel call, less the kernel, per
-controller tick; "setup" is the time before the first kernel call (packing the batch).
-``--quick`` is a smoke test (small N, one repeat, no cold run) and writes no RESULTS.md.
+(compile or load numba's cache).  Every benchmark scenario (built-in EB-PBC, set-point
+known in advance, no Python environment) runs compiled end to end: ``Simulator.run``
+packs the arrays, then calls ``phuav._loop.run_block_serial``/``run_block_parallel``
+once per block of many controller ticks, then builds the Result.  A spy
+(``bench_kernel.LoopSpy``) stands in for ``run_block_*`` during a run and times each
+call.  Hence the two kinds of "compiled" figure:
+
+- "compiled loop": the time inside the ``run_block_*`` calls, i.e. the whole closed loop
+  at every tick: set-point, estimator (noise, latency), EB-PBC law, allocation, wall
+  sensor, gusts, running statistics and energy balance, log, and the physics;
+- "kernel only": ``phuav._kernel.advance_serial``, the physics alone (RKMK4 steps with
+  motor lag, wall and wind), timed on arguments built from a ``run_block`` call's arrays
+  after a short run (the state, the last tick's rotor commands and held inputs), each
+  repeat restarting from a copy of that state, ``nsub`` steps per call.
+
+"Py/tick" is the run's time outside the compiled loop (setup, noise draws between
+blocks, Result) per controller tick; "setup" is the time before the first ``run_block``
+call (packing the batch), "Result" the time after the last.  ``--quick`` is a smoke
+test (small N, one repeat, no cold run) and writes no RESULTS.md.
 """
 
 from __future__ import annotations
@@ -53,9 +69,10 @@ import numba
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_step import KernelSpy, time_kernel  # noqa: E402
+from bench_kernel import LoopSpy, capture, time_kernel  # noqa: E402
 
 from phuav import _kernel as K  # noqa: E402
+from phuav import _loop as L  # noqa: E402
 from phuav.schema import build, load_scenario  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -90,40 +107,34 @@ def make_sim(scenario="free-flight", n=None, parallel=False, **overrides):
     return dataclasses.replace(sim, n=n, parallel=parallel), H0, T0
 
 
-class Spy(KernelSpy):
-    """KernelSpy that also notes when the first kernel call starts and the last ends."""
-
-    def __init__(self, parallel, capture=False):
-        super().__init__(parallel, capture)
-        self.first = self.last = None
-
-    def __call__(self, *a):
-        if self.first is None:
-            self.first = time.perf_counter()
-        super().__call__(*a)
-        self.last = time.perf_counter()
-
-
 def time_run(sim, H0, T0, duration, repeats, record="summary"):
-    """Median (by total) of repeats of sim.run(duration): dict of seconds and ticks."""
+    """Median (by total) of repeats of sim.run(duration): dict of seconds and ticks.
+
+    "loop" is the time inside ``phuav._loop.run_block_*`` (the compiled closed loop);
+    "ticks" the physics ticks run (the run's last tick steps nothing).
+    """
     rows = []
     for _ in range(repeats):
-        with Spy(sim.parallel) as spy:
+        with LoopSpy() as spy:
             t0 = time.perf_counter()
             res = sim.run(duration, H0=H0, T0=T0, record=record)
             t1 = time.perf_counter()
+        spy.check()
         if not res.ok:
             log(f"  warning: a run diverged ({res.reason()})")
-        ticks = spy.calls - 1  # the first call (k = 0) has nsub = 0
+        total = t1 - t0
         rows.append(
             {
-                "total": t1 - t0,
-                "kernel": spy.t,
+                "total": total,
+                "loop": spy.t,
                 "setup": spy.first - t0,
+                "between": spy.last - spy.first - spy.t,
                 "finish": t1 - spy.last,
-                "py_tick": (spy.last - spy.first - spy.t) / ticks,
-                "ticks": ticks,
-                "steps": ticks * sim.timing.substeps,
+                "py_tick": (total - spy.t) / spy.ticks,
+                "ticks": spy.ticks,
+                "blocks": spy.calls,
+                "kind": spy.kind.removeprefix("run_block_"),
+                "steps": spy.ticks * sim.timing.substeps,
             }
         )
     rows.sort(key=lambda r: r["total"])
@@ -139,7 +150,9 @@ def rate(x, unit="steps/s"):
 
 
 def med(xs):
-    return float(np.median(xs))
+    """Median of the finite values (nan if none)."""
+    xs = [x for x in xs if np.isfinite(x)]
+    return float(np.median(xs)) if xs else float("nan")
 
 
 def cpu_model():
@@ -229,7 +242,7 @@ def md_table(head, rows):
 class Bench:
     """Collects the table's rows and the figures the targets are checked against."""
 
-    HEAD = ["#", "measurement", "case", "result", "kernel only", "details", "repeats"]
+    HEAD = ["#", "measurement", "case", "result", "compiled loop only", "details", "repeats"]
 
     def __init__(self, quick):
         self.quick = quick
@@ -238,8 +251,8 @@ class Bench:
         self.notes = []
         self.load = {}
 
-    def row(self, sec, what, case, result, kernel="-", details="", repeats=""):
-        self.rows.append([sec, what, case, result, kernel, details, repeats])
+    def row(self, sec, what, case, result, loop="-", details="", repeats=""):
+        self.rows.append([sec, what, case, result, loop, details, repeats])
 
     def section(self, sec, title, fn):
         log(f"[{sec}/5] {title} ...")
@@ -259,16 +272,16 @@ class Bench:
         reps = 1 if self.quick else 5
         for label, scen in (("free flight", "free-flight"), ("wall contact", "wall")):
             sim, H0, T0 = make_sim(scen)
-            with Spy(False, capture=True) as spy:
-                sim.run(3 * sim.timing.control_dt, H0=H0, T0=T0)
+            args, snap = capture(sim, H0, T0, 3)  # the state at tick 3
             for nsub, what in ((10, "one 100 Hz tick per call"), (1000, "1 s per call")):
-                t, steps = time_kernel(K.advance_serial, spy.args, spy.snap, nsub)
+                t, steps = time_kernel(K.advance_serial, args, snap, nsub)
                 self.row(
                     1,
-                    "1 vehicle, kernel only",
-                    f"{label}, nsub = {nsub} ({what})",
+                    "1 vehicle, physics kernel only (_kernel.advance_serial)",
+                    f"{label}, nsub = {nsub} ({what}), rotor commands held",
                     rate(steps / t),
-                    details=f"{t / steps * 1e6:.2f} us/step",
+                    details=f"{t / steps * 1e6:.2f} us/step; physics alone, no controller"
+                    + ("; with one Python call per 10 steps" if nsub == 10 else ""),
                     repeats=f"median of 5 x {steps} steps",
                 )
                 self.fig[f"kernel {label} {nsub}"] = steps / t
@@ -277,14 +290,18 @@ class Bench:
             r = time_run(sim, H0, T0, dur, reps, "full")
             rs = r["steps"] / r["total"]
             self.fig[f"run {label}"] = rs
+            self.fig[f"loop {label}"] = r["steps"] / r["loop"]
             self.row(
                 1,
                 "1 vehicle, Simulator.run, 100 Hz control",
                 f"{label}, {dur:g} s simulated, record=full",
                 rate(rs),
-                rate(r["steps"] / r["kernel"]),
-                f"{r['total'] / r['steps'] * 1e6:.2f} us/step; kernel "
-                f"{100 * r['kernel'] / r['total']:.0f} %; Py {r['py_tick'] * 1e6:.0f} us/tick",
+                rate(r["steps"] / r["loop"]),
+                f"{r['total'] / r['steps'] * 1e6:.2f} us/step; compiled loop "
+                f"(run_block_{r['kind']}, {r['blocks']} call(s)) "
+                f"{100 * r['loop'] / r['total']:.0f} %; "
+                f"Py outside it {r['py_tick'] * 1e6:.1f} us/tick "
+                f"(setup {r['setup'] * 1e3:.2f} ms, Result {r['finish'] * 1e3:.2f} ms)",
                 f"median of {reps}",
             )
 
@@ -295,26 +312,28 @@ class Bench:
             plan = {1: (0.5, 1), 100: (0.1, 1), 1000: (0.05, 1), 10000: (0.02, 1)}
         cases = [("free flight", "free-flight", N, *plan[N]) for N in plan]
         if 10000 in plan:
-            cases.append(("wall contact", "wall", 10000, plan[10000][0] / 2, 3))
+            cases.append(
+                ("wall contact", "wall", 10000, plan[10000][0] / 2, min(3, plan[10000][1]))
+            )
         for label, scen, N, dur, reps in cases:
             sim, H0, T0 = make_sim(scen, n=N, parallel=True)
-            # warm-up: N = 1 and N > 1 are different compiled specialisations
+            # warm-up: load the compiled loop, start numba's threads
             w = dataclasses.replace(sim, n=min(N, 1000))
             w.run(2 * sim.timing.control_dt, H0=H0, T0=T0, record="summary")
             r = time_run(sim, H0, T0, dur, reps)
             vs = N * r["steps"]
-            run_rate, k_rate = vs / r["total"], vs / r["kernel"]
-            self.fig[f"batch {label} {N}"] = (run_rate, k_rate)
+            run_rate, loop_rate = vs / r["total"], vs / r["loop"]
+            self.fig[f"batch {label} {N}"] = (run_rate, loop_rate)
             self.row(
                 2,
                 f"batch N = {N:,}, Simulator.run parallel",
                 f"{label}, {dur:g} s ({r['ticks']} ticks), record=summary",
                 rate(run_rate, "veh-steps/s"),
-                rate(k_rate, "veh-steps/s"),
-                f"kernel {100 * r['kernel'] / r['total']:.0f} % of {r['total']:.2f} s; "
-                f"Py {r['py_tick'] * 1e3:.2f} ms/tick "
-                f"({r['py_tick'] / N * 1e9:.0f} ns/vehicle-tick); "
-                f"setup {r['setup']:.2f} s, Result {r['finish']:.2f} s",
+                rate(loop_rate, "veh-steps/s"),
+                f"compiled loop (run_block_{r['kind']}, {r['blocks']} call(s)) "
+                f"{100 * r['loop'] / r['total']:.0f} % of {r['total']:.3f} s; "
+                f"Py outside it: setup {r['setup']:.3f} s, between blocks "
+                f"{r['between']:.3f} s, Result {r['finish']:.3f} s",
                 f"median of {reps}",
             )
 
@@ -343,8 +362,8 @@ class Bench:
                 f"{per / 1024:.2f} KiB/vehicle (peak RSS growth)",
                 "-",
                 f"peak RSS ({m['how']}): {m['base_kb'] / 1024:.0f} MiB after warm-up -> "
-                f"{m['peak_kb'] / 1024:.0f} MiB process peak; kernel arrays' nbytes "
-                f"{m['nbytes'] / N:.0f} B/vehicle"
+                f"{m['peak_kb'] / 1024:.0f} MiB process peak; nbytes of the compiled "
+                f"loop's arrays {m['nbytes'] / N:.0f} B/vehicle"
                 + (f"; fits in 2 GB: {'yes' if fits else 'NO'}" if N >= 100000 else ""),
                 "1 run",
             )
@@ -424,7 +443,7 @@ class Bench:
                     phuav_cmd + " (empty NUMBA_CACHE_DIR)",
                     f"{t:.2f} s",
                     "-",
-                    f"compiles every kernel first; exit {p.returncode}",
+                    f"numba compiles everything first; exit {p.returncode}",
                     "1 run",
                 )
 
@@ -541,7 +560,7 @@ class Bench:
                 f"{med([x[0] for x in dk]):.2f} runs/s",
                 "-",
                 f"whole run_sweep call; its own runs_per_s {med([x[1] for x in dk]):.2f}; "
-                f"first sweep (workers load the kernel) {dk[0][0]:.2f} runs/s; "
+                f"first sweep (workers load the compiled loop) {dk[0][0]:.2f} runs/s; "
                 f"cluster start {start:.1f} s, not counted; scheduler {addr}",
                 f"median of {reps}",
             )
@@ -568,15 +587,16 @@ class Bench:
                 f">= {TARGETS['single']:,.0f} single-vehicle steps/s (Simulator.run, 100 Hz)",
                 f"{rate(f['run free flight'])} free flight, "
                 f"{rate(f.get('run wall contact', float('nan')))} wall contact; "
-                f"kernel alone {rate(f.get('kernel free flight 10', float('nan')))}",
+                f"compiled loop alone {rate(f.get('loop free flight', float('nan')))}, "
+                f"physics kernel alone {rate(f.get('kernel free flight 10', float('nan')))}",
                 worst >= TARGETS["single"],
             )
         if "batch free flight 10000" in f:
-            run_rate, k_rate = f["batch free flight 10000"]
+            run_rate, loop_rate = f["batch free flight 10000"]
             line(
                 ">= 2 M vehicle-steps/s at N = 10,000",
                 f"{rate(run_rate, 'veh-steps/s')} whole run, "
-                f"{rate(k_rate, 'veh-steps/s')} kernel alone",
+                f"{rate(loop_rate, 'veh-steps/s')} compiled loop alone",
                 run_rate >= TARGETS["batch10k"],
             )
         if "memory 100000" in f:
@@ -608,7 +628,7 @@ def memory_probe(N, duration):
     the (large) benchmark process that forked this one.  Elsewhere: ru_maxrss as it is.
     """
     sim, H0, T0 = make_sim("free-flight", parallel=True)
-    for n in (1, 2):  # load both compiled specialisations before the baseline
+    for n in (1, 2):  # load the compiled loop and start numba's threads before the baseline
         dataclasses.replace(sim, n=n).run(0.02, H0=H0, T0=T0, record="summary")
     gc.collect()
     try:
@@ -619,20 +639,22 @@ def memory_probe(N, duration):
     rss = _rss_kb()
     base = rss[0] if rss else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     seen = []
-    real = K.advance_parallel
+    real = L.run_block_parallel
 
     def grab(*a):  # keeps references only: no copies that would add to the peak
         if not seen:
             seen.append(a)
         real(*a)
 
-    K.advance_parallel = grab
+    L.run_block_parallel = grab
     try:
         t0 = time.perf_counter()
         dataclasses.replace(sim, n=N).run(duration, H0=H0, T0=T0, record="summary")
         wall = time.perf_counter() - t0
     finally:
-        K.advance_parallel = real
+        L.run_block_parallel = real
+    if not seen:
+        raise RuntimeError("Simulator.run made no phuav._loop.run_block_parallel call")
     rss = _rss_kb()
     peak = rss[1] if rss and how.startswith("VmHWM") else None
     if peak is None:
@@ -670,7 +692,7 @@ def main():
     lines += [f"- {k}: {v}" for k, v in info]
     try:
         layer = numba.threading_layer()
-    except ValueError:  # no parallel kernel ran
+    except ValueError:  # no parallel compiled code ran
         layer = "?"
     lines += [f"- numba threading layer: {layer}"]
     known = {k: v for k, v in b.load.items() if v[0] is not None}
@@ -684,7 +706,7 @@ def main():
         if max(o for o, _ in known.values()) > 0.2 or steal > 0.2:
             lines.append(
                 "- WARNING: the machine was not idle during the benchmark; figures of the "
-                "busy sections are low (parallel kernels suffer most)"
+                "busy sections are low (parallel runs suffer most)"
             )
     lines.append("")
     lines += [md_table(Bench.HEAD, b.rows), "", "Targets of issue [5/5] Speed and scale:"]
