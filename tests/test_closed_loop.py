@@ -452,3 +452,9 @@ def test_wall_sensor_reads_the_contact_wrench():
     )
     # friction shows as a tangential force (the desired tip is offset sideways)
     assert np.abs(df["sensor_fy"][hold]).max() > 1e-3
+
+
+def test_a_full_log_too_large_for_the_machine_is_refused_with_the_fix():
+    veh = Hexarotor.betax()
+    with pytest.raises(MemoryError, match="record='summary'.*log_every"):
+        Simulator(veh, controller(veh), n=100_000).run(3600.0)

@@ -42,6 +42,7 @@ holds too.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -302,6 +303,7 @@ class Simulator:
         stats = RunStats(N, nr, dt_c)
         buf = np.zeros((N, est.delay + 1, 22))
         n_log = 2 if summary_only else n_ticks // log_every + 2
+        _check_log_fits(n_log * N * (L.L_SIZE + L.LR_SIZE * nr) * 8, N, n_ticks, log_every)
         LG = np.zeros((n_log, N, L.L_SIZE))
         LR = np.zeros((n_log, N, L.LR_SIZE, nr))
 
@@ -387,6 +389,21 @@ class Simulator:
                 "N": N,
                 "duration": duration,
             },
+        )
+
+
+def _check_log_fits(nbytes: int, N: int, n_ticks: int, log_every: int) -> None:
+    """Refuse a full log larger than the machine's memory, naming the fix."""
+    try:
+        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):  # not a POSIX system: let numpy decide
+        return
+    if nbytes > 0.5 * total:
+        raise MemoryError(
+            f"record='full' would log {N} vehicles x {n_ticks // log_every + 1} ticks "
+            f"({nbytes / 2**30:.1f} GiB, more than half of this machine's "
+            f"{total / 2**30:.1f} GiB); use record='summary' (headline numbers only) or a "
+            f"larger log_every (now {log_every})"
         )
 
 
