@@ -17,16 +17,67 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from . import se3
-from .api import scenario, simulate
-from .controller import EBPBC, AssumptionWarning, costiffness, principal_axes, stiffness
-from .environment import Environment, ForceSensor, Wall, Wind
-from .reference import Keyframe, Schedule
-from .results import Result, Status
-from .schema import Scenario, ScenarioError
-from .sensing import Sensing, Timing
-from .simulator import Simulator
-from .vehicle import Hexarotor, LinearSpeedPWM, Multirotor, Rotor
+TYPE_CHECKING = False  # typing.TYPE_CHECKING, without importing typing
+
+# The names below are imported on first access (PEP 562), so that ``import
+# phuav`` and the command line load numba, pydantic and friends only when a
+# command needs them.
+_LAZY = {
+    "se3": ".se3",
+    "scenario": ".api",
+    "simulate": ".api",
+    "EBPBC": ".controller",
+    "AssumptionWarning": ".controller",
+    "costiffness": ".controller",
+    "principal_axes": ".controller",
+    "stiffness": ".controller",
+    "Environment": ".environment",
+    "ForceSensor": ".environment",
+    "Wall": ".environment",
+    "Wind": ".environment",
+    "Keyframe": ".reference",
+    "Schedule": ".reference",
+    "Result": ".results",
+    "Status": ".results",
+    "Scenario": ".schema",
+    "ScenarioError": ".schema",
+    "Sensing": ".sensing",
+    "Timing": ".sensing",
+    "Simulator": ".simulator",
+    "Hexarotor": ".vehicle",
+    "LinearSpeedPWM": ".vehicle",
+    "Multirotor": ".vehicle",
+    "Rotor": ".vehicle",
+}
+
+if TYPE_CHECKING:  # pragma: no cover
+    from . import se3
+    from .api import scenario, simulate
+    from .controller import EBPBC, AssumptionWarning, costiffness, principal_axes, stiffness
+    from .environment import Environment, ForceSensor, Wall, Wind
+    from .reference import Keyframe, Schedule
+    from .results import Result, Status
+    from .schema import Scenario, ScenarioError
+    from .sensing import Sensing, Timing
+    from .simulator import Simulator
+    from .vehicle import Hexarotor, LinearSpeedPWM, Multirotor, Rotor
+
+
+def __getattr__(name: str):
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    m = importlib.import_module(mod, __name__)
+    value = m if name == "se3" else getattr(m, name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = [
     "__version__",

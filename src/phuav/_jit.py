@@ -19,6 +19,17 @@ phuav keeps its cache in a folder named by a hash of its own source files
 ``git pull`` or upgrade starts a fresh cache.  ``NUMBA_CACHE_DIR`` set by the
 user wins; if the folder cannot be written, numba's default is used.
 
+The batched gufuncs are built on first call, not at import: loading one from
+the cache costs ~10 ms, and a run of the simulator calls only a few of them.
+
+The first time numba compiles or loads anything it imports
+``scipy.linalg.cython_blas`` and ``cython_lapack`` (the BLAS/LAPACK behind
+``np.dot`` and ``np.linalg`` in compiled code), and with them all of
+``scipy.linalg`` -- 0.1-0.2 s, mostly ``numpy.ma``, ``numpy.f2py`` and
+``numpy.testing`` pulled in by SciPy's array-API layer.  Unless scipy.linalg is
+already imported, :func:`_preload_cython_blas` loads just those two extension
+modules; a later ``import scipy.linalg`` is the ordinary one, and finds them.
+
 Numba's gufunc signatures cannot name a fixed output size (``(6)->(4,4)`` is
 rejected), so an output dimension that is not an input dimension is carried by
 a small dummy input array (``_D3``, ``_D4``, ``_D6``) whose length fixes it.
@@ -26,8 +37,13 @@ a small dummy input array (``_D3``, ``_D4``, ``_D6``) whose length fixes it.
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import importlib.machinery
+import importlib.util
 import os
+import sys
+import threading
 from pathlib import Path
 
 import numba
@@ -36,7 +52,6 @@ from numba import guvectorize, njit
 from numba.core import cgutils
 from numba.core import types as nbtypes
 from numba.extending import intrinsic
-from numba.np.arrayobj import make_array, populate_array
 
 
 def _source_keyed_cache_dir() -> str | None:
@@ -58,6 +73,73 @@ def _source_keyed_cache_dir() -> str | None:
         return None
     return str(d)
 
+
+_CYTHON_MODULES = ("cython_blas", "cython_lapack")
+
+
+class _BindCythonModules:
+    """Meta-path hook: when ``scipy.linalg`` itself is imported (after
+    :func:`_preload_cython_blas`), set the preloaded modules as its attributes,
+    as an ordinary import of them would have."""
+
+    @staticmethod
+    def find_spec(name, path=None, target=None):
+        if name != "scipy.linalg":
+            return None
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        exec_module = spec.loader.exec_module
+
+        def exec_and_bind(module):
+            exec_module(module)
+            if _BindCythonModules in sys.meta_path:
+                sys.meta_path.remove(_BindCythonModules)
+            for sub in _CYTHON_MODULES:
+                m = sys.modules.get(f"scipy.linalg.{sub}")
+                if m is not None and not hasattr(module, sub):
+                    setattr(module, sub, m)
+
+        spec.loader.exec_module = exec_and_bind  # this spec's own loader instance
+        return spec
+
+
+def _preload_cython_blas() -> None:
+    """Import scipy.linalg's cython_blas/cython_lapack without scipy.linalg (see
+    the module docstring); on any problem, leave it to the ordinary import."""
+    if "scipy.linalg" in sys.modules or any(
+        f"scipy.linalg.{sub}" in sys.modules for sub in _CYTHON_MODULES
+    ):
+        return
+    try:
+        parent = importlib.util.find_spec("scipy.linalg")  # imports scipy, not scipy.linalg
+        where = parent.submodule_search_locations if parent is not None else None
+        if not where:
+            return
+        specs = []
+        for sub in _CYTHON_MODULES:
+            spec = importlib.machinery.PathFinder.find_spec(f"scipy.linalg.{sub}", where)
+            if spec is None or not isinstance(spec.loader, importlib.machinery.ExtensionFileLoader):
+                return
+            specs.append(spec)
+        loaded = []
+        try:
+            for spec in specs:  # cython_lapack imports cython_blas: blas first
+                module = importlib.util.module_from_spec(spec)
+                sys.modules[spec.name] = module
+                loaded.append(spec.name)
+                spec.loader.exec_module(module)
+        except Exception:
+            for name in loaded:
+                sys.modules.pop(name, None)
+            return
+        if "scipy.linalg" not in sys.modules:
+            sys.meta_path.insert(0, _BindCythonModules)
+    except Exception:  # pragma: no cover - fall back to numba's own import
+        return
+
+
+_preload_cython_blas()
 
 CACHE_DIR = _source_keyed_cache_dir()
 if CACHE_DIR is not None:
@@ -90,9 +172,54 @@ def inline_core(fn):
     return njit(inline="always", **JIT)(fn)
 
 
+class LazyGUFunc:
+    """A numba generalised ufunc that is built (compiled, or loaded from the
+    on-disk cache) on its first call; it then behaves as the gufunc itself."""
+
+    def __init__(self, fn, types, layout):
+        self._fn = fn
+        self._types = types
+        self._layout = layout
+        self._gufunc = None
+        self._lock = threading.Lock()
+        functools.update_wrapper(self, fn)
+
+    def build(self):
+        """The numba gufunc (built once)."""
+        g = self._gufunc
+        if g is None:
+            with self._lock:
+                g = self._gufunc
+                if g is None:
+                    g = guvectorize(self._types, self._layout, cache=True, nopython=True)(self._fn)
+                    self._gufunc = g
+        return g
+
+    def __call__(self, *args, **kwargs):
+        g = self._gufunc
+        if g is None:
+            g = self.build()
+        return g(*args, **kwargs)
+
+    def __getattr__(self, name):
+        if name.startswith("__") or name in ("_fn", "_types", "_layout", "_gufunc", "_lock"):
+            raise AttributeError(name)
+        return getattr(self.build(), name)
+
+    def __reduce__(self):
+        return self.__qualname__  # pickled by reference, as a module-level function
+
+    def __repr__(self):
+        return f"<phuav gufunc {self._fn.__name__} {self._layout!r}>"
+
+
 def gufunc(types, layout):
-    """Build a batched generalised ufunc (float64) from a core wrapper."""
-    return guvectorize(types, layout, cache=True, nopython=True)
+    """Build a batched generalised ufunc (float64) from a core wrapper (on first call)."""
+
+    def wrap(fn):
+        return LazyGUFunc(fn, types, layout)
+
+    return wrap
 
 
 @intrinsic(prefer_literal=True)
@@ -112,6 +239,8 @@ def local(typingctx, shape):
     arrty = nbtypes.Array(nbtypes.float64, len(dims), "C")
 
     def codegen(context, builder, sig, args):
+        from numba.np.arrayobj import make_array, populate_array
+
         size = 1
         for d in dims:
             size *= d
@@ -154,6 +283,8 @@ def borrow(typingctx, a):
         return None
 
     def codegen(context, builder, sig, args):
+        from numba.np.arrayobj import make_array
+
         ary = make_array(a)(context, builder, value=args[0])
         ary.meminfo = cgutils.get_null_value(ary.meminfo.type)
         ary.parent = cgutils.get_null_value(ary.parent.type)

@@ -8,17 +8,19 @@ that diverges saves what it logged, says why, and exits with status 3.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 import warnings
 from pathlib import Path
 
-import numpy as np
-
 __all__ = ["main"]
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(sweep: bool = True) -> argparse.ArgumentParser:
+    """The command-line parser; ``sweep=False`` leaves out the arguments of
+    ``phuav sweep`` (and the import of :mod:`phuav.sweep`) when they cannot be
+    needed."""
     p = argparse.ArgumentParser(
         prog="phuav",
         description="Port-Hamiltonian passivity-based control on SE(3) of a fully-actuated "
@@ -53,11 +55,11 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="write a self-contained HTML page of a run's folder")
     rep.add_argument("dir", help="a folder written by `phuav run`")
 
-    from .sweep import add_sweep_arguments
+    sw = sub.add_parser("sweep", help="run N perturbed copies of a scenario (Monte Carlo)")
+    if sweep:
+        from .sweep import add_sweep_arguments
 
-    add_sweep_arguments(
-        sub.add_parser("sweep", help="run N perturbed copies of a scenario (Monte Carlo)")
-    )
+        add_sweep_arguments(sw)
 
     sub.add_parser("list", help="list the built-in scenarios")
     s = sub.add_parser("show", help="print a built-in scenario's TOML, for copying")
@@ -71,7 +73,26 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    return _main(_parser(sweep="sweep" in argv).parse_args(argv))
+
+
+def console() -> None:
+    """The ``phuav`` command: :func:`main`, then exit with its status.
+
+    When no other thread is running, the process ends at once after the
+    ``atexit`` handlers have run and stdout and stderr are flushed, skipping
+    the interpreter's teardown of every imported module (~0.2 s once numba,
+    pandas and pyarrow are loaded); every file phuav wrote is closed by then.
+    Otherwise (or if a flush fails: a closed pipe) it exits the ordinary way.
+    """
+    rc = main()
+    _exit_now(rc)
+    sys.exit(rc)
+
+
+def _main(args) -> int:
     try:
         return _dispatch(args)
     except KeyboardInterrupt:
@@ -83,6 +104,24 @@ def main(argv=None) -> int:
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         print(f"phuav: error: {msg}", file=sys.stderr)
         return 2
+
+
+def _exit_now(rc: int) -> None:
+    """``os._exit(rc)`` after the atexit handlers and a flush, if nothing else runs."""
+    import atexit
+    import os
+    import threading
+
+    if threading.active_count() > 1 or not hasattr(atexit, "_run_exitfuncs"):
+        return
+    atexit._run_exitfuncs()
+    try:
+        for f in (sys.stdout, sys.stderr):
+            if f is not None:
+                f.flush()
+    except (OSError, ValueError):
+        return
+    os._exit(rc)
 
 
 def _dispatch(args) -> int:
@@ -130,7 +169,6 @@ def _limits(args) -> int:
 
 
 def _run(args) -> int:
-    from .plotting import save_figures
     from .schema import build, load_scenario
 
     overrides = list(args.set)
@@ -154,6 +192,8 @@ def _run(args) -> int:
     res.meta["scenario_name"] = sc.name
     res.save(out, scenario=sc.model_dump(mode="json"), parquet=args.parquet, mat=args.mat)
     if not args.no_plots:
+        from .plotting import save_figures
+
         save_figures(res, out, kind=sc.name)
     if args.animate:
         from .animation import animate
@@ -214,8 +254,10 @@ def _print_summary(res, sc, out, wall):
         )
     tab.add_row("wall-clock", f"{wall:.2f} s")
     con.print(tab)
-    df = res.to_pandas()
     n = res.meta.get("n_rotors", 6)
+    tilted = sc.name == "tilted-hover" or "tilted" in sc.name
+    # the log as a table only when a paragraph below needs it (pandas is slow to import)
+    df = res.to_pandas() if sc.environment.wall is not None or tilted else None
     if sc.environment.wall is not None:
         fmax = df["force_normal"].max()
         i = int(df["force_normal"].to_numpy().argmax())
@@ -224,7 +266,9 @@ def _print_summary(res, sc, out, wall):
             f"max normal force {fmax:.2f} N (measured {df['force_measured'].max():.2f} N); "
             f"rotors at the lower limit: {low or 'none'}"
         )
-    if sc.name == "tilted-hover" or "tilted" in sc.name:
+    if tilted:
+        import numpy as np
+
         dt = np.diff(df["t"].to_numpy(), append=df["t"].iloc[-1])
         for k in range(n):
             off = float(((df[f"pwm_{k + 1}"] <= 0.0) * dt).sum())
@@ -250,8 +294,8 @@ def _print_summary(res, sc, out, wall):
 
 
 def _fmt(x, unit):
-    return "not settled" if not np.isfinite(x) else f"{x:.2f} {unit}"
+    return "not settled" if not math.isfinite(x) else f"{x:.2f} {unit}"
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()

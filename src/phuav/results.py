@@ -102,6 +102,10 @@ class Result:
         """One vehicle's log as a DataFrame (the columns of ``log.csv``)."""
         import pandas as pd
 
+        return pd.DataFrame(self.columns(vehicle))
+
+    def columns(self, vehicle: int = 0) -> dict[str, np.ndarray]:
+        """One vehicle's log as named 1-D columns (those of ``log.csv``, in order)."""
         s = self.series
         i = vehicle
         H = s["H"][:, i]
@@ -170,7 +174,7 @@ class Result:
         if "balance" in s:
             cols["balance"] = s["balance"][:, i]
         cols["balance_phys"] = s["balance_phys"][:, i]
-        return pd.DataFrame(cols)
+        return cols
 
     def summary(self, vehicle: int = 0) -> dict:
         """Headline numbers of one vehicle's run (see :class:`RunStats`).
@@ -204,8 +208,8 @@ class Result:
         import pyarrow as pa
         import pyarrow.csv as pacsv
 
-        df = self.to_pandas(vehicle)
-        table = pa.Table.from_pandas(df, preserve_index=False)
+        cols = self.columns(vehicle)
+        table = _arrow_table(pa, cols)
         # pyarrow writes each float's shortest exact representation (it reads back
         # bit for bit), and is ~7x faster than pandas' to_csv
         pacsv.write_csv(table, d / "log.csv")
@@ -216,8 +220,8 @@ class Result:
         if mat:
             from scipy.io import savemat
 
-            data = {c: df[c].to_numpy() for c in df.columns}
-            data["columns"] = np.array(list(df.columns), dtype=object)
+            data = dict(cols)
+            data["columns"] = np.array(list(cols), dtype=object)
             savemat(d / "log.mat", data, do_compression=True)
         meta = dict(self.meta)
         meta.update(
@@ -234,6 +238,17 @@ class Result:
         from .plotting import plot_overview
 
         return plot_overview(self, vehicle)
+
+
+def _arrow_table(pa, cols: dict):
+    """A pyarrow Table of 1-D numpy columns, zero-copy (``pa.table`` would import pandas)."""
+    arrays = []
+    for c in cols.values():
+        c = np.ascontiguousarray(c)
+        arrays.append(
+            pa.Array.from_buffers(pa.from_numpy_dtype(c.dtype), len(c), [None, pa.py_buffer(c)])
+        )
+    return pa.Table.from_arrays(arrays, names=list(cols))
 
 
 def _json_default(o):

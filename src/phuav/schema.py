@@ -318,8 +318,6 @@ def _matrix(vals, n, name):
 
 
 def _check_gains(sc: Scenario, src: str):
-    from .controller import EBPBC, AssumptionWarning  # noqa: F401
-
     c = sc.controller
     try:
         for name, vals, n in (("K_t", c.K_t, 3), ("K_o", c.K_o, 3), ("K_d", c.K_d, 6)):

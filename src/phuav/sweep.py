@@ -110,8 +110,6 @@ from typing import Any
 
 import numpy as np
 
-from .schema import _parse_value
-
 __all__ = [
     "CONVERGED_ATTITUDE_DEG",
     "CONVERGED_POSITION_M",
@@ -125,6 +123,15 @@ __all__ = [
     "run_sweep_cli",
     "summary_text",
 ]
+
+
+def _parse_value(text: str):
+    """A TOML value (see :func:`phuav.schema._parse_value`); the schema (pydantic)
+    is imported on first use, so that ``phuav`` builds its parser quickly."""
+    from .schema import _parse_value as parse
+
+    return parse(text)
+
 
 #: A finished run counts as converged when its final position error (m) is below this ...
 CONVERGED_POSITION_M = 0.05
