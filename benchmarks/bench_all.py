@@ -17,7 +17,9 @@ machine it ran on (and writes it to ``benchmarks/RESULTS.md``):
 4. the whole-process wall time of ``phuav run free-flight --duration 60 --no-plots``
    (numba cache warm, and cold: an empty ``NUMBA_CACHE_DIR``) against RotorPy's 60 s
    hover step response (``benchmarks/rotorpy_hover.py``, rotorpy 3.0.0 in its own venv,
-   ``benchmarks/.rotorpy-venv``, created with ``python3 -m venv`` and pip on first use);
+   ``benchmarks/.rotorpy-venv``, created with ``python3 -m venv`` and pip on first use),
+   each after one warm-up run and with Python's bytecode cache on (any
+   ``PYTHONDONTWRITEBYTECODE`` is removed from both processes' environment);
 5. sweep throughput: runs/s of ``run_sweep("free-flight", ...)`` with 2 local worker
    processes and on a loopback Dask ``LocalCluster`` with 2 single-threaded workers.
 
@@ -405,9 +407,14 @@ class Bench:
         exe = Path(sys.executable).with_name("phuav")
         cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "phuav.cli"]
 
+        # both programs run as a user's shell would start them: with Python's bytecode
+        # cache (a PYTHONDONTWRITEBYTECODE in this environment would make every start
+        # recompile every imported module from source, for phuav and RotorPy alike)
+        user_env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
         def timed(c, env=None):
             t0 = time.perf_counter()
-            p = subprocess.run(c, env=env, capture_output=True, text=True, cwd=ROOT)
+            p = subprocess.run(c, env=env or user_env, capture_output=True, text=True, cwd=ROOT)
             return time.perf_counter() - t0, p
 
         with tempfile.TemporaryDirectory() as tmp:
@@ -434,7 +441,7 @@ class Bench:
                 f"median of {reps}",
             )
             if not self.quick:
-                env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba-cache"))
+                env = dict(user_env, NUMBA_CACHE_DIR=str(Path(tmp) / "numba-cache"))
                 t, p = timed(cmd + args, env)
                 self.fig["phuav cold"] = t
                 self.row(
@@ -454,6 +461,7 @@ class Bench:
             return
         rp = []
         out = ""
+        timed([str(py), str(ROTORPY_SCRIPT), "1"])  # warm-up, as for phuav (bytecode caches)
         for _ in range(reps):
             t, p = timed([str(py), str(ROTORPY_SCRIPT), "60"])
             if p.returncode:
