@@ -199,7 +199,7 @@ def _run(args) -> int:
         from .animation import animate
 
         animate(res, out / "animation.gif")
-    _print_summary(res, sc, out, wall)
+    _print_summary(res, sc, out, wall, plots=not args.no_plots)
     return 0 if res.ok else 3
 
 
@@ -226,7 +226,7 @@ def _run_with_progress(sim, sc, H0, T0, show):
         return sim.run(sc.duration, H0=H0, T0=T0, progress=tick)
 
 
-def _print_summary(res, sc, out, wall):
+def _print_summary(res, sc, out, wall, plots=True):
     from rich.console import Console
     from rich.table import Table
 
@@ -282,10 +282,7 @@ def _print_summary(res, sc, out, wall):
             )
     if sc.paper.notes:
         con.print(f"paper: {sc.paper.notes}")
-    con.print(
-        f"wrote {out}/log.csv, metadata.json"
-        + ("" if not (out / "overview.png").exists() else " and figures")
-    )
+    con.print(f"wrote {out}/log.csv, metadata.json" + (" and figures" if plots else ""))
     if not res.ok:
         con.print(
             f"[red]run diverged: {res.reason()}[/red]; the log up to that point is in {out}. "
