@@ -1,7 +1,9 @@
 """The paper's two experiments (Section VII) as properties of the runs.
 
-The full scenarios (160 s and 220 s) run behind ``-m slow``; CI runs shortened
-timelines with the same vehicle, gains, wall, wind and sensing.
+The full scenarios (160 s and 220 s, about a second each with the compiled
+loop) run in CI, next to shortened timelines with the same vehicle, gains,
+wall, wind and sensing, and the tilted hover over the twelve seeds the README
+quotes.
 """
 
 import warnings
@@ -62,7 +64,6 @@ def test_wall_push_short():
     check_wall_push(res, df, t_hold=28.0)
 
 
-@pytest.mark.slow
 def test_wall_push_full():
     res, df = run("wall-push")
     check_wall_push(res, df, t_hold=118.0)
@@ -92,7 +93,6 @@ def test_tilted_hover_short():
     check_tilted_hover(res, df, 30.0, 90.0, min_off=5.0)
 
 
-@pytest.mark.slow
 def test_tilted_hover_full():
     res, df = run("tilted-hover")
     check_tilted_hover(res, df, 130.0, 220.0, min_off=10.0)
@@ -174,3 +174,18 @@ def test_simulated_push_limit_matches_the_static_analysis():
     assert first > 0
     f_static = limits.max_push_force(Hexarotor.betax()).value
     assert df["force_normal"].iloc[first] == pytest.approx(f_static, rel=0.03)
+
+
+def test_tilted_hover_over_seeds_as_the_readme_says():
+    # README: "over seeds 0-11 the simulation gives 9-26 s [of rotor 4 at zero PWM at
+    # 25 deg] and a largest drift of 3-39 cm"; every seed hovers on, none is lost.
+    off, drift = [], []
+    for seed in range(12):
+        res, df = run("tilted-hover", seed=seed)
+        assert res.ok, seed
+        at25 = df["t"] >= 130.0
+        off.append(float((df["pwm_4"][at25] <= 0.0).sum() * 0.01))
+        d = np.hypot(df["x_cs"] - df["x_d"], df["y_cs"] - df["y_d"])
+        drift.append(float(d[at25].max()))
+    assert 8.0 < min(off) < 11.0 and 24.0 < max(off) < 28.0, off
+    assert 0.02 < min(drift) < 0.05 and 0.35 < max(drift) < 0.45, drift
