@@ -177,14 +177,14 @@ def per_vehicle(objs, fn) -> np.ndarray:
     A batch of N copies of one vehicle (``Simulator(..., n=N)``) then costs one
     evaluation and a broadcast, not N.
     """
-    cache: dict[int, np.ndarray] = {}
-    for o in objs:
-        if id(o) not in cache:
-            cache[id(o)] = np.asarray(fn(o))
+    objs = list(objs)
+    ids = list(map(id, objs))
+    first = dict(zip(ids, objs))  # one object per distinct id
+    cache = {i: np.asarray(fn(o)) for i, o in first.items()}
     if len(cache) == 1:
         (only,) = cache.values()
         return np.array(np.broadcast_to(only, (len(objs),) + only.shape), order="C")
-    return np.stack([cache[id(o)] for o in objs])
+    return np.stack([cache[i] for i in ids])
 
 
 #: Layout of one rotor's row of the packed allocation model (n, A_SIZE): the
