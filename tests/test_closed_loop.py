@@ -382,14 +382,14 @@ def test_compiled_loop_and_python_controller_loop_agree():
 
 
 class Recorder(Wrapped):
-    """Keeps what the controller was given."""
+    """Keeps what the controller was given (the arrays themselves: they are its own)."""
 
     def __init__(self, ctrl):
         super().__init__(ctrl)
         self.H = []
 
     def wrench(self, H_IB, T_B, H_ID):
-        self.H.append(H_IB.copy())
+        self.H.append(H_IB)
         return super().wrench(H_IB, T_B, H_ID)
 
 
@@ -422,6 +422,13 @@ def test_a_diverging_vehicle_stops_alone():
     T0 = [[0, 0, 0, 0.5, 0, 0], [0, 0, 0, 0, 0, 0]]
     res = Simulator(veh, ctrl, n=2).run(60.0, H0=H0, T0=T0)
     assert res.status_of(0).name.startswith("DIVERGED") and res.status_of(1).name == "FINISHED"
+    # its headline numbers say so: no small "max error" for a state that left
+    e = res.summary(0)["max_position_error_m"]
+    assert np.isnan(e) or e > K.MAX_POSITION
+    # a sparser log still ends with the state it stopped in
+    sparse = Simulator(veh, ctrl, n=2).run(60.0, H0=H0, T0=T0, log_every=7)
+    np.testing.assert_array_equal(sparse.series["H"][-1], res.series["H"][-1])
+    assert sparse.t[-1] == res.t[-1]
     assert res.fail_time[0] < 60.0 and np.isnan(res.fail_time[1])
     assert res.t[-1] == pytest.approx(60.0)
     # the first vehicle's log ends where it stopped: later rows repeat its last one
@@ -458,3 +465,14 @@ def test_a_full_log_too_large_for_the_machine_is_refused_with_the_fix():
     veh = Hexarotor.betax()
     with pytest.raises(MemoryError, match="record='summary'.*log_every"):
         Simulator(veh, controller(veh), n=100_000).run(3600.0)
+
+
+def test_bad_log_every_and_reference_shapes():
+    veh = Hexarotor.betax()
+    sim = Simulator(veh, controller(veh), n=2, reference=np.eye(4)[None])  # (1, 4, 4): shared
+    assert sim.run(0.05).ok
+    with pytest.raises(ValueError, match="log_every must be a whole number"):
+        sim.run(0.05, log_every=2.5)
+    bad = Simulator(veh, controller(veh), n=2, reference=np.stack([np.eye(4)] * 3))
+    with pytest.raises(ValueError, match=r"one per vehicle \(2, 4, 4\)"):
+        bad.run(0.05)

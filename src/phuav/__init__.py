@@ -63,20 +63,32 @@ if TYPE_CHECKING:  # pragma: no cover
     from .vehicle import Hexarotor, LinearSpeedPWM, Multirotor, Rotor
 
 
+#: Submodules reachable as attributes (``phuav.vehicle``), imported on first access.
+_SUBMODULES = {
+    "analysis", "animation", "api", "baseline", "cli", "controller", "dynamics",
+    "environment", "limits", "plotting", "reference", "report", "results", "schema",
+    "se3", "sensing", "simulator", "sweep", "vehicle",
+}  # fmt: skip
+
+
 def __getattr__(name: str):
     mod = _LAZY.get(name)
-    if mod is None:
+    if mod is None and name not in _SUBMODULES:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     import importlib
 
+    if mod is None or name == "se3":
+        value = importlib.import_module(f".{name}", __name__)
+        globals()[name] = value
+        return value
     m = importlib.import_module(mod, __name__)
-    value = m if name == "se3" else getattr(m, name)
+    value = getattr(m, name)
     globals()[name] = value
     return value
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+    return sorted(set(globals()) | set(_LAZY) | _SUBMODULES)
 
 
 __all__ = [

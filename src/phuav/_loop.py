@@ -108,8 +108,8 @@ def _tick_begin(k, ref, H, P, HIDc, Tt, Hm, Tm, S, buf, veh, ctrl, gp, nz):
 
 @core
 def _log_slot(k, last, gp):
-    """The log row of tick k, or −1 if it is not logged."""
-    n_ticks = int(gp[G_NTICKS])
+    """The log row of tick k, or −1 if it is not logged (``last``: the vehicle's
+    last tick, always logged)."""
     if gp[G_SUMMARY] > 0.5:
         if k == 0:
             return 0
@@ -117,8 +117,8 @@ def _log_slot(k, last, gp):
     every = int(gp[G_LOGEVERY])
     if k % every == 0:
         return k // every
-    if k == n_ticks:
-        return n_ticks // every + 1
+    if last:  # the final tick, or a vehicle's stop: the next row
+        return k // every + 1
     return -1
 
 

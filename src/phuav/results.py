@@ -93,8 +93,12 @@ class Result:
         st = self.status_of(i)
         if st is Status.FINISHED:
             return f"finished at t = {self.t[-1]:.3f} s"
-        return (
-            f"{st.value} at t = {self.fail_time[i]:.3f} s (log kept up to t = {self.t[-1]:.3f} s)"
+        tf = float(self.fail_time[i])
+        later = self.t[-1] > tf + 1e-9
+        return f"{st.value} at t = {tf:.3f} s (" + (
+            f"logged up to then; the batch ran to t = {self.t[-1]:.3f} s)"
+            if later
+            else f"log kept up to t = {self.t[-1]:.3f} s)"
         )
 
     # ------------------------------------------------------------ tables
@@ -182,6 +186,10 @@ class Result:
         Errors are those of the centre of stiffness Ψ_CS against the set-point
         Ψ_D (the body in motion control, the tip in interaction).
         """
+        if self.stats is None:
+            raise ValueError(
+                "this Result has no statistics: summary() needs a Result made by Simulator.run"
+            )
         return self.stats.summary(vehicle, self.reason(vehicle))
 
     # ------------------------------------------------------------ files
@@ -401,6 +409,14 @@ ATT_TOL_DEG = 2.0
 
 
 @core
+def _nanmax(a, b):
+    """max(a, b), NaN if either is (a diverged state shows as NaN, not as a small error)."""
+    if a != a or b != b:
+        return np.nan
+    return a if a >= b else b
+
+
+@core
 def _stats_update(st, sat_time, t, H_CS, HID, force, sat_lo, sat_hi, w, has_bal, bal, Hcl):
     """Fold one sample of one vehicle into its :class:`RunStats` row ``st``.
 
@@ -420,9 +436,9 @@ def _stats_update(st, sat_time, t, H_CS, HID, force, sat_lo, sat_hi, w, has_bal,
     r = local(3)
     _so3_log_into(Re, r)
     e_att = math.degrees(math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]))
-    st[ST_MAXPOS] = max(st[ST_MAXPOS], e_pos)
-    st[ST_MAXATT] = max(st[ST_MAXATT], e_att)
-    st[ST_MAXF] = max(st[ST_MAXF], force)
+    st[ST_MAXPOS] = _nanmax(st[ST_MAXPOS], e_pos)
+    st[ST_MAXATT] = _nanmax(st[ST_MAXATT], e_att)
+    st[ST_MAXF] = _nanmax(st[ST_MAXF], force)
     st[ST_FINPOS] = e_pos
     st[ST_FINATT] = e_att
     st[ST_FINF] = force

@@ -175,6 +175,8 @@ class Simulator:
         if callable(r):
             return None
         R = se3.check_pose(np.asarray(r, dtype=np.float64), "reference")
+        if R.ndim == 3 and R.shape[0] == 1:
+            R = R[0]
         if R.ndim == 2:
             return np.ascontiguousarray(R[None, None])
         if R.shape != (self.N, 4, 4):
@@ -208,7 +210,7 @@ class Simulator:
             raise ValueError(f"duration must be a positive number of seconds; got {duration}")
         if record not in ("full", "summary"):
             raise ValueError(f"record must be 'full' or 'summary'; got {record!r}")
-        if int(log_every) < 1:
+        if not (float(log_every) == int(log_every) and int(log_every) >= 1):
             raise ValueError(f"log_every must be a whole number >= 1; got {log_every}")
         N = self.N
         tm = self.timing
@@ -351,7 +353,8 @@ class Simulator:
                             else _g_wrench(ctrl, Hm, Tm, HIDc)
                         )
                     else:
-                        W[:] = _controller_wrench(self.controller, Hm, Tm, HIDc.copy(), N)
+                        est_now = (Hm.copy(), Tm.copy(), HIDc.copy())  # the controller's own
+                        W[:] = _controller_wrench(self.controller, *est_now, N)
                     if ext is not None:
                         Ext[:] = np.broadcast_to(ext.wrench(t, H.copy(), Tt.copy()), (N, 6))
                     end(
@@ -408,7 +411,9 @@ def _check_log_fits(nbytes: int, N: int, n_ticks: int, log_every: int) -> None:
 
 
 def _controller_wrench(controller, Hm, Tm, HID, N) -> np.ndarray:
-    """A protocol controller's desired wrench, checked: (N, 6) finite or broadcastable."""
+    """A protocol controller's desired wrench, as (N, 6) (from (N, 6) or (6,)).
+
+    It gets its own copies of the estimate and set-points: it may keep them."""
     W = np.asarray(controller.wrench(Hm, Tm, HID), dtype=np.float64)
     try:
         return np.broadcast_to(W, (N, 6))
@@ -420,8 +425,9 @@ def _controller_wrench(controller, Hm, Tm, HID, N) -> np.ndarray:
 
 
 def _series(LG, LR, S, times, log_every, summary_only, n_ticks) -> dict:
-    """The logged rows as time-major series (K, N, ...); vehicles that stopped early
-    keep their last logged row."""
+    """The logged rows as time-major series (K, N, ...), views into the log buffers;
+    vehicles that stopped early keep their last logged row.  The last row is at the
+    time the last vehicle stopped."""
     n_rows = int(S[:, L.S_LOGK].max()) + 1
     lg = LG[:n_rows]
     lr = LR[:n_rows]
@@ -429,15 +435,16 @@ def _series(LG, LR, S, times, log_every, summary_only, n_ticks) -> dict:
         j = int(S[i, L.S_LOGK])
         lg[j + 1 :, i] = lg[j, i]
         lr[j + 1 :, i] = lr[j, i]
+    k_end = int(S[:, L.S_STOP].max())
     if summary_only:
-        t = np.array([0.0, times[int(S[:, L.S_STOP].max())]])[:n_rows]
+        t = np.array([0.0, times[k_end]])[:n_rows]
     else:
-        t = times[np.minimum(np.arange(n_rows) * log_every, n_ticks)]
+        t = times[np.minimum(np.arange(n_rows) * log_every, k_end)]
     Kn = lg.shape[:2]
 
     def col(a, b, shape=None):
         shape = (b - a,) if shape is None else shape
-        return np.ascontiguousarray(lg[..., a:b]).reshape(Kn + shape)
+        return lg[..., a:b].reshape(Kn + shape)  # a view: the last axis is contiguous
 
     return {
         "t": t,
@@ -453,9 +460,9 @@ def _series(LG, LR, S, times, log_every, summary_only, n_ticks) -> dict:
         "W_act": col(L.L_WACT, L.L_WACT + 6),
         "ft_meas": col(L.L_FT, L.L_FT + 6),
         "f_meas": col(L.L_FMEAS, L.L_FMEAS + 1, ()),
-        "lam": np.ascontiguousarray(lr[:, :, L.YR_LACT]),
-        "lam_cmd": np.ascontiguousarray(lr[:, :, L.YR_LCMD]),
-        "w_cmd": np.ascontiguousarray(lr[:, :, L.YR_WCMD]),
+        "lam": lr[:, :, L.YR_LACT],
+        "lam_cmd": lr[:, :, L.YR_LCMD],
+        "w_cmd": lr[:, :, L.YR_WCMD],
         "sat_lo": lr[:, :, L.YR_SLO] > 0.5,
         "sat_hi": lr[:, :, L.YR_SHI] > 0.5,
     }
