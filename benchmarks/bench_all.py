@@ -314,6 +314,18 @@ class Bench:
             plan = {1: (0.5, 1), 100: (0.1, 1), 1000: (0.05, 1), 10000: (0.02, 1)}
         cases = [("free flight", "free-flight", N, *plan[N]) for N in plan]
         if 10000 in plan:
+            # the wall-push scenario as it starts: wall, force sensor and every sensing
+            # noise and latency on, the tip not yet touching (the "full model" at its
+            # cheapest contact state), then pushing (contact resolved by substeps)
+            cases.append(
+                (
+                    "wall present, all noise, before contact",
+                    "wall-push",
+                    10000,
+                    plan[10000][0],
+                    min(3, plan[10000][1]),
+                )
+            )
             cases.append(
                 ("wall contact", "wall", 10000, plan[10000][0] / 2, min(3, plan[10000][1]))
             )
@@ -601,11 +613,18 @@ class Bench:
             )
         if "batch free flight 10000" in f:
             run_rate, loop_rate = f["batch free flight 10000"]
+            full = f.get("batch wall present, all noise, before contact 10000")
             line(
                 ">= 2 M vehicle-steps/s at N = 10,000",
                 f"{rate(run_rate, 'veh-steps/s')} whole run, "
-                f"{rate(loop_rate, 'veh-steps/s')} compiled loop alone",
-                run_rate >= TARGETS["batch10k"],
+                f"{rate(loop_rate, 'veh-steps/s')} compiled loop alone (free flight)"
+                + (
+                    f"; {rate(full[0], 'veh-steps/s')} with the wall, sensor and all noise on "
+                    "(before contact)"
+                    if full
+                    else ""
+                ),
+                min(run_rate, full[0] if full else np.inf) >= TARGETS["batch10k"],
             )
         if "memory 100000" in f:
             per, peak, fits = f["memory 100000"]
