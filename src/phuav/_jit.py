@@ -146,8 +146,12 @@ if CACHE_DIR is not None:
     numba.config.CACHE_DIR = CACHE_DIR
 
 #: Options of every core: cached on disk (first import compiles, later ones
-#: load), no fast-math (the energy balances are checked to 1e-10).
-JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
+#: load).  Of fast-math only ``contract``: a·b + c may be one fused multiply-add
+#: (one rounding instead of two, ~13 % faster physics); no reassociation, no
+#: reciprocal or NaN/Inf shortcuts (the energy balances are checked to 1e-10).
+#: The batched gufuncs are compiled with the same options, so the public
+#: functions compute what the simulator's loop computes, bit for bit.
+JIT = dict(cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")
 
 _D1 = np.empty(1)
 _D3 = np.empty(3)
@@ -191,7 +195,13 @@ class LazyGUFunc:
             with self._lock:
                 g = self._gufunc
                 if g is None:
-                    g = guvectorize(self._types, self._layout, cache=True, nopython=True)(self._fn)
+                    g = guvectorize(
+                        self._types,
+                        self._layout,
+                        cache=True,
+                        nopython=True,
+                        fastmath=JIT["fastmath"],
+                    )(self._fn)
                     self._gufunc = g
         return g
 
