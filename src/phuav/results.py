@@ -290,12 +290,14 @@ EN_KIN, EN_PHYS, EN_WALL, EN_BALP, EN_HCL, EN_BAL = range(6)
 def _energy_terms(H, P, acc, E_ref, Hp, veh, env, m_hat, has_ctrl, out):
     """The energies of one vehicle at one instant (J), into ``out`` (6,).
 
-    E_kin = ½ Pᵀ I⁻¹ P; H_phys = E_kin + m g z; V_wall = ½ k max(d, 0)²; the
-    physical balance H_phys − E_act − E_wind − E_ext + E_wall_work; with an
-    EB-PBC controller (potential ``Hp`` (33), mass m̂) H_cl = E_kin + H_p +
-    (m − m̂) g z and the closed-loop balance H_cl + V_wall + E_damp + E_contact
-    − E_wind − E_mismatch − E_ext − E_ref (see :mod:`phuav.simulator`).  Both
-    balances are raw: the caller subtracts their values at t = 0.
+    E_kin = ½ Pᵀ I⁻¹ P and H_phys = E_kin + m g z, the Hamiltonian (14);
+    V_wall = ½ k max(d, 0)²; the physical balance H_phys − E_act − E_wind −
+    E_ext + E_wall_work (the port (15)–(16)); with an EB-PBC controller
+    (potential ``Hp`` (33), mass m̂) H_cl = E_kin + H_p + (m − m̂) g z (20) and
+    the closed-loop balance H_cl + V_wall + E_damp + E_contact − E_wind −
+    E_mismatch − E_ext − E_ref, i.e. (51) and (54) integrated with the ports of
+    Remark 3 (see :mod:`phuav.simulator`).  Both balances are raw: the caller
+    subtracts their values at t = 0.
     """
     Jinv = local((3, 3))
     for a in range(3):
