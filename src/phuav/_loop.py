@@ -73,8 +73,8 @@ YR_LCMD, YR_LU, YR_LACT, YR_WCMD, YR_SLO, YR_SHI = range(6)
 YR_SIZE = 6
 # log row LG
 L_H, L_T, L_HID, L_P, L_ACC, L_EREF, L_CONTACT = 0, 16, 22, 38, 44, 52, 53
-L_W, L_DW, L_WACT, L_FT, L_FMEAS = 60, 66, 72, 78, 84
-L_SIZE = 85
+L_W, L_DW, L_WACT, L_FT, L_FMEAS, L_HP = 60, 66, 72, 78, 84, 85
+L_SIZE = 86
 # per-rotor log row LR: Yr's first rows
 LR_SIZE = YR_SIZE
 
@@ -230,6 +230,7 @@ def _tick_end(
         for i in range(7):
             row[L_CONTACT + i] = contact[i]
         row[L_FMEAS] = Y[Y_FMEAS]
+        row[L_HP] = Hp  # H_p (33), 0 without an EB-PBC controller
         for r in range(YR_SIZE):
             for j in range(n):
                 LR[slot, r, j] = Yr[r, j]

@@ -106,15 +106,6 @@ class Wall:
         if not float(self.friction_eps) > 0:
             raise ValueError(f"wall.friction_eps must be > 0 m/s; got {self.friction_eps}")
 
-    def storage(self, penetration) -> np.ndarray:
-        """Elastic energy ½ k max(d, 0)² stored in the wall (J)."""
-        d = np.maximum(np.asarray(penetration, dtype=np.float64), 0.0)
-        return 0.5 * self.stiffness * d * d
-
-    def penetration(self, p_tip) -> np.ndarray:
-        """d = n·(p_w − p_tip), > 0 in contact; p_tip (..., 3) in Ψ_I."""
-        return (np.asarray(self.point) - np.asarray(p_tip)) @ np.asarray(self.normal)
-
 
 @dataclass(frozen=True)
 class Wind:
@@ -207,10 +198,6 @@ class GustState:
     def n_kinds(self) -> int:
         return 1 if self.active else 0
 
-    def draw(self, n_ticks: int, n: int) -> np.ndarray:
-        """Standard-normal draws for ``n_ticks`` ticks, (n_ticks, n_kinds, n, 3)."""
-        return self.rng.standard_normal((n_ticks, self.n_kinds, n, 3))
-
 
 @core
 def _gust_advance(u, a, b, n):
@@ -239,10 +226,6 @@ class SensorState:
         self.n_kinds = int(np.count_nonzero(self.sig > 0))
         self.slots = np.full(2, -1.0)
         self.slots[self.sig > 0] = np.arange(self.n_kinds)
-
-    def draw(self, n_ticks: int, n: int) -> np.ndarray:
-        """Standard-normal draws for ``n_ticks`` ticks, (n_ticks, n_kinds, n, 3)."""
-        return self.rng.standard_normal((n_ticks, self.n_kinds, n, 3))
 
 
 @core

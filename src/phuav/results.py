@@ -14,6 +14,7 @@ from numba import njit
 from . import _kernel as K
 from . import se3
 from ._jit import JIT, core, local
+from .controller import C_HCS
 from .dynamics import _twist_into
 from .se3 import _so3_log_into
 from .vehicle import per_vehicle
@@ -271,8 +272,6 @@ def energy_constants(veh, env, ctrl, m_hat, has_ctrl) -> dict:
     """Per-vehicle constants of :func:`derive_energies`: the kernel's packed
     vehicle rows (N, V_SIZE, gravity included), environment rows (N, E_SIZE),
     controller rows (N, C_SIZE) and the controller's mass m̂ (N,)."""
-    from .controller import C_HCS
-
     return {
         "veh": veh,
         "env": env,

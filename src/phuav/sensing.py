@@ -145,13 +145,12 @@ class Estimator:
     """The estimator's settings for N vehicles: delay in ticks and noise streams.
 
     The estimate itself is :func:`_measure_into`, run by the compiled loop; the
-    noise is drawn here, a block of ticks at a time, from the seeded generator
-    (per tick: attitude, position, gyro, velocity, each (N, 3), for the noises
-    that are on).
+    simulator draws the noise from the seeded generator ``rng``, a block of
+    ticks at a time (per tick: attitude, position, gyro, velocity, each (N, 3),
+    for the noises that are on).
     """
 
     def __init__(self, sensing: Sensing, control_dt: float, rng: np.random.Generator):
-        self.s = sensing
         self.rng = rng
         self.delay = int(round(sensing.latency / control_dt))
         s = sensing
@@ -161,7 +160,3 @@ class Estimator:
         self.n_kinds = int(np.count_nonzero(self.sig > 0))
         self.slots = np.full(4, -1.0)
         self.slots[self.sig > 0] = np.arange(self.n_kinds)
-
-    def draw(self, n_ticks: int, n: int) -> np.ndarray:
-        """Standard-normal draws for ``n_ticks`` ticks, (n_ticks, n_kinds, n, 3)."""
-        return self.rng.standard_normal((n_ticks, self.n_kinds, n, 3))

@@ -52,7 +52,6 @@ from . import _kernel as K
 from . import _loop as L
 from . import se3
 from .controller import C_M, C_SIZE, EBPBC, _g_wrench
-from .controller import _g_potential as _g_Hp
 from .environment import Environment, GustState, SensorState
 from .reference import Schedule
 from .results import Result, RunStats, energy_constants
@@ -328,7 +327,10 @@ class Simulator:
         k0 = 0
         while k0 <= n_ticks:
             k1 = min(n_ticks + 1, k0 + block)
-            parts = [st.draw(k1 - k0, N) for st in streams if st.n_kinds]
+            # each stream draws, tick by tick, (N, 3) per noise kind that is on
+            parts = [
+                st.rng.standard_normal((k1 - k0, st.n_kinds, N, 3)) for st in streams if st.n_kinds
+            ]
             noise = np.concatenate(parts, axis=1) if parts else np.zeros((k1 - k0, 0, N, 3))
             if fused:
                 run_block(
@@ -374,9 +376,8 @@ class Simulator:
             per_vehicle(self.vehicles, lambda v: v.omega_idle),
             per_vehicle(self.vehicles, lambda v: v.omega_max),
         )
-        pot = None
-        if has_ctrl:
-            pot = _g_Hp(ctrl[None], series["H"], series["HID"])
+        Hp = series.pop("H_p")  # the loop's H_p (33) at each logged tick
+        pot = Hp if has_ctrl else None
         return Result.from_series(
             series,
             stats=stats,
@@ -460,6 +461,7 @@ def _series(LG, LR, S, times, log_every, summary_only, n_ticks) -> dict:
         "W_act": col(L.L_WACT, L.L_WACT + 6),
         "ft_meas": col(L.L_FT, L.L_FT + 6),
         "f_meas": col(L.L_FMEAS, L.L_FMEAS + 1, ()),
+        "H_p": col(L.L_HP, L.L_HP + 1, ()),
         "lam": lr[:, :, L.YR_LACT],
         "lam_cmd": lr[:, :, L.YR_LCMD],
         "w_cmd": lr[:, :, L.YR_WCMD],
