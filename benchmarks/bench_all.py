@@ -6,7 +6,7 @@ machine it ran on (and writes it to ``benchmarks/RESULTS.md``):
 1. one vehicle, in free flight (``free-flight``) and pushing a wall (``wall-push``: its
    wall, sensing noise, latency and force sensor, started in contact with the tip
    set-point held 0.5 m inside the wall, a steady ~6 N push): physics steps/s of the
-   physics kernel alone (``phuav._kernel.advance_serial``) and of ``Simulator.run`` at
+   physics kernel alone (``phuav.sim.kernel.advance_serial``) and of ``Simulator.run`` at
    the real 100 Hz controller rate, the whole call and its compiled loop alone;
 2. batches: vehicle-steps/s of one ``Simulator(..., n=N, parallel=True).run(...,
    record="summary")`` call, the whole call and its compiled loop alone, with the
@@ -26,7 +26,7 @@ machine it ran on (and writes it to ``benchmarks/RESULTS.md``):
 Asserts nothing.  Figures are medians of the repeats given in the table, after a warm-up
 (compile or load numba's cache).  Every benchmark scenario (built-in EB-PBC, set-point
 known in advance, no Python environment) runs compiled end to end: ``Simulator.run``
-packs the arrays, then calls ``phuav._loop.run_block_serial``/``run_block_parallel``
+packs the arrays, then calls ``phuav.sim.loop.run_block_serial``/``run_block_parallel``
 once per block of many controller ticks, then builds the Result.  A spy
 (``bench_kernel.LoopSpy``) stands in for ``run_block_*`` during a run and times each
 call.  Hence the two kinds of "compiled" figure:
@@ -34,7 +34,7 @@ call.  Hence the two kinds of "compiled" figure:
 - "compiled loop": the time inside the ``run_block_*`` calls, i.e. the whole closed loop
   at every tick: set-point, estimator (noise, latency), EB-PBC law, allocation, wall
   sensor, gusts, running statistics and energy balance, log, and the physics;
-- "kernel only": ``phuav._kernel.advance_serial``, the physics alone (RKMK4 steps with
+- "kernel only": ``phuav.sim.kernel.advance_serial``, the physics alone (RKMK4 steps with
   motor lag, wall and wind), timed on arguments built from a ``run_block`` call's arrays
   after a short run (the state, the last tick's rotor commands and held inputs), each
   repeat restarting from a copy of that state, ``nsub`` steps per call.
@@ -73,9 +73,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_kernel import LoopSpy, capture, time_kernel  # noqa: E402
 
-from phuav import _kernel as K  # noqa: E402
-from phuav import _loop as L  # noqa: E402
-from phuav.schema import build, load_scenario  # noqa: E402
+from phuav.app.schema import build, load_scenario  # noqa: E402
+from phuav.sim import kernel as K  # noqa: E402
+from phuav.sim import loop as L  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -112,7 +112,7 @@ def make_sim(scenario="free-flight", n=None, parallel=False, **overrides):
 def time_run(sim, H0, T0, duration, repeats, record="summary"):
     """Median (by total) of repeats of sim.run(duration): dict of seconds and ticks.
 
-    "loop" is the time inside ``phuav._loop.run_block_*`` (the compiled closed loop);
+    "loop" is the time inside ``phuav.sim.loop.run_block_*`` (the compiled closed loop);
     "ticks" the physics ticks run (the run's last tick steps nothing).
     """
     rows = []
@@ -417,7 +417,7 @@ class Bench:
     def cli(self):
         reps = 1 if self.quick else 3
         exe = Path(sys.executable).with_name("phuav")
-        cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "phuav.cli"]
+        cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "phuav.app.cli"]
 
         # both programs run as a user's shell would start them: with Python's bytecode
         # cache (a PYTHONDONTWRITEBYTECODE in this environment would make every start
@@ -516,7 +516,7 @@ class Bench:
 
     # -------------------------------------------------------------- 5. sweeps
     def sweeps(self):
-        from phuav.sweep import run_sweep
+        from phuav.app.sweep import run_sweep
 
         n, dur, reps = (8, 1.0, 1) if self.quick else (40, 5.0, 3)
         kw = dict(
@@ -681,7 +681,7 @@ def memory_probe(N, duration):
     finally:
         L.run_block_parallel = real
     if not seen:
-        raise RuntimeError("Simulator.run made no phuav._loop.run_block_parallel call")
+        raise RuntimeError("Simulator.run made no phuav.sim.loop.run_block_parallel call")
     rss = _rss_kb()
     peak = rss[1] if rss and how.startswith("VmHWM") else None
     if peak is None:

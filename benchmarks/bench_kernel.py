@@ -1,6 +1,6 @@
 """The physics kernel alone: µs per physics step and heap allocations per step.
 
-``python benchmarks/bench_kernel.py`` times ``phuav._kernel.advance_serial`` and
+``python benchmarks/bench_kernel.py`` times ``phuav.sim.kernel.advance_serial`` and
 ``advance_parallel``, the pure physics (RKMK4 steps with motor lag, wall and wind;
 no controller, estimator, allocation or statistics), for four states (free flight
 and pushing the wall, each with real and ideal actuation), for one vehicle and for
@@ -9,7 +9,7 @@ tick at 1 ms) and 1000 steps per kernel call.  Figures are the fastest of severa
 repeats (the least disturbed by other processes).
 
 ``Simulator.run`` no longer calls the kernel itself: with the built-in EB-PBC it runs
-whole blocks of ticks in ``phuav._loop.run_block_serial``/``run_block_parallel``
+whole blocks of ticks in ``phuav.sim.loop.run_block_serial``/``run_block_parallel``
 (the compiled closed loop).  The kernel's arguments are therefore built from the
 arrays of such a call (:class:`LoopSpy`, :func:`kernel_args`): ``Simulator.run`` of a
 scenario up to a tick leaves in them the state at that tick with that tick's rotor
@@ -33,9 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
-from phuav import _kernel as K
-from phuav import _loop as L
-from phuav.schema import build, load_scenario
+from phuav.app.schema import build, load_scenario
+from phuav.sim import kernel as K
+from phuav.sim import loop as L
 
 REPEATS = 7
 #: the kernel's parameters, in order, and those it writes
@@ -54,7 +54,7 @@ CASES = [
 
 
 class LoopSpy:
-    """Stands in for ``phuav._loop.run_block_serial`` and ``run_block_parallel`` while
+    """Stands in for ``phuav.sim.loop.run_block_serial`` and ``run_block_parallel`` while
     active (``Simulator.run`` looks them up at call time).
 
     Times every call (``t``, ``calls``), notes when the first one starts and the last
@@ -103,7 +103,7 @@ class LoopSpy:
     def check(self):
         if not self.calls:
             raise RuntimeError(
-                "Simulator.run made no phuav._loop.run_block_* call: "
+                "Simulator.run made no phuav.sim.loop.run_block_* call: "
                 "not the compiled-loop path this benchmark measures"
             )
 

@@ -9,7 +9,7 @@ What it shows
       is the rotation vector log(R_Dᵀ R) in the body frame, the position error is
       expressed in the inertial frame Ψ_I;
     * the same start and set-point flown by ``LogPD``, by phuav's own split
-      baseline ``phuav.baseline.SplitPD`` and by the paper's EB-PBC, all with the
+      baseline ``phuav.control.splitpd.SplitPD`` and by the paper's EB-PBC, all with the
       paper's stiffness and damping numbers and the same realistic actuation and
       sensing noise; settling time, errors and time at the rotor limits printed;
     * the physical energy balance ``balance_phys`` (H − ∫ rotor work − …), which
@@ -33,8 +33,8 @@ from pathlib import Path
 import numpy as np
 
 import phuav
-from phuav import se3
-from phuav.baseline import SplitPD
+from phuav.control.splitpd import SplitPD
+from phuav.lie import se3
 
 G = 9.81
 
@@ -86,7 +86,7 @@ def main(argv=None) -> int:
         ebpbc = phuav.EBPBC(K_t=k_p, K_o=K_R, K_d=K_omega + k_v, mass=veh.mass)
     controllers = {
         "LogPD (this file)": LogPD(k_p=k_p, k_v=k_v, K_R=K_R, K_omega=K_omega, mass=veh.mass),
-        "SplitPD (phuav.baseline)": SplitPD(
+        "SplitPD (phuav.control.splitpd)": SplitPD(
             K_p=k_p, K_v=k_v, K_R=K_R, K_omega=K_omega, mass=veh.mass
         ),
         "EBPBC (the paper)": ebpbc,

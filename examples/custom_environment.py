@@ -34,7 +34,7 @@ import numpy as np
 from scipy.optimize import fsolve
 
 import phuav
-from phuav import se3
+from phuav.lie import se3
 
 
 class Tether:

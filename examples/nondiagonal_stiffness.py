@@ -32,14 +32,14 @@ from pathlib import Path
 import numpy as np
 
 import phuav
-from phuav import se3
-from phuav.analysis import (
+from phuav.app.plotting import plot_energy
+from phuav.control.analysis import (
     equilibria,
     impedance_modes,
     numerical_stiffness,
     tip_impedance,
 )
-from phuav.plotting import plot_energy
+from phuav.lie import se3
 
 np.set_printoptions(precision=4, suppress=True, linewidth=100)
 

@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 import phuav
-from phuav import limits
+from phuav.control import limits
 
 GAINS = (6.0, 9.0, 12.0, 15.0, 24.0)  # N/m
 DEPTH = 0.85  # m, desired tip position past the wall at the end of the ramp

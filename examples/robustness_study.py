@@ -41,7 +41,7 @@ import warnings
 from pathlib import Path
 
 from phuav import AssumptionWarning
-from phuav.sweep import run_sweep
+from phuav.app.sweep import run_sweep
 
 #: what the controller does not know, shared by both experiments
 UNCERTAINTY = {

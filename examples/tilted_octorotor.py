@@ -7,7 +7,7 @@ What it shows
       end-effector 0.6 m ahead of the CoM;
     * its allocation matrix M of (12) (6 × 8), its rank (6: fully actuated;
       ``Multirotor`` refuses a layout of lower rank) and singular values;
-    * its static actuator limits from :mod:`phuav.limits`, whose functions take
+    * its static actuator limits from :mod:`phuav.control.limits`, whose functions take
       any multirotor (for more than six rotors they use the minimum-norm
       allocation λ = M⁺ W that the simulator also uses);
     * a short flight with the EB-PBC: move 1 m while rolling to 12° and pitching
@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 
 import phuav
-from phuav import limits, se3
+from phuav import se3
+from phuav.control import limits
 
 np.set_printoptions(precision=3, suppress=True, linewidth=110)
 

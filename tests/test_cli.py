@@ -10,9 +10,9 @@ import pandas as pd
 import pytest
 
 import phuav
-from phuav.schema import ScenarioError, builtin_names, builtin_text, load_scenario
+from phuav.app.schema import ScenarioError, builtin_names, builtin_text, load_scenario
 
-PHUAV = [sys.executable, "-m", "phuav.cli"]
+PHUAV = [sys.executable, "-m", "phuav.app.cli"]
 REQUIRED = ["t", "x", "y", "z", "roll", "pitch", "yaw", "energy", "force_normal"]
 REQUIRED += [f"lambda_{k}" for k in range(1, 7)] + [f"pwm_{k}" for k in range(1, 7)]
 
@@ -165,7 +165,7 @@ def test_scenario_errors_name_the_field():
 def test_every_field_is_documented():
     from pydantic import BaseModel
 
-    from phuav.schema import Scenario
+    from phuav.app.schema import Scenario
 
     def walk(model, path=""):
         for name, f in model.model_fields.items():

@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from phuav import _kernel as K
-from phuav import se3
-from phuav.analysis import equilibria, tip_impedance
-from phuav.controller import EBPBC
-from phuav.environment import Environment, ForceSensor, Wall, Wind
-from phuav.sensing import Sensing, Timing
-from phuav.simulator import Simulator
-from phuav.vehicle import Hexarotor
+from phuav.control.analysis import equilibria, tip_impedance
+from phuav.control.ebpbc import EBPBC
+from phuav.lie import se3
+from phuav.model.environment import Environment, ForceSensor, Wall, Wind
+from phuav.model.sensing import Sensing, Timing
+from phuav.model.vehicle import Hexarotor
+from phuav.sim import kernel as K
+from phuav.sim.simulator import Simulator
 
 PAPER = dict(K_t=[12.0, 12.0, 12.0], K_d=[3.6, 3.5, 2.1, 7.0, 7.0, 7.0])
 

@@ -18,8 +18,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from phuav import se3
-from phuav.analysis import (
+from phuav.control.analysis import (
     equilibria,
     frequency_response,
     impedance_modes,
@@ -27,9 +26,10 @@ from phuav.analysis import (
     numerical_stiffness,
     tip_impedance,
 )
-from phuav.baseline import SplitPD
-from phuav.controller import EBPBC, AssumptionWarning, costiffness, principal_axes, stiffness
-from phuav.vehicle import Hexarotor
+from phuav.control.ebpbc import EBPBC, AssumptionWarning, costiffness, principal_axes, stiffness
+from phuav.control.splitpd import SplitPD
+from phuav.lie import se3
+from phuav.model.vehicle import Hexarotor
 
 EPS = np.finfo(np.float64).eps
 PAPER_K_T = np.diag([12.0, 12.0, 12.0])

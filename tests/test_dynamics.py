@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from phuav import se3
-from phuav.dynamics import hamiltonian, kinetic_energy, momentum_rhs, twist_from_momentum
-from phuav.sensing import Timing
-from phuav.simulator import Simulator
-from phuav.vehicle import Hexarotor, Multirotor, Rotor
+from phuav.lie import se3
+from phuav.model.dynamics import hamiltonian, kinetic_energy, momentum_rhs, twist_from_momentum
+from phuav.model.sensing import Timing
+from phuav.model.vehicle import Hexarotor, Multirotor, Rotor
+from phuav.sim.simulator import Simulator
 
 
 class ZeroWrench:

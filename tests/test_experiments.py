@@ -11,9 +11,9 @@ import warnings
 import numpy as np
 import pytest
 
-from phuav import limits
-from phuav.schema import build, load_scenario
-from phuav.vehicle import Hexarotor
+from phuav.app.schema import build, load_scenario
+from phuav.control import limits
+from phuav.model.vehicle import Hexarotor
 
 
 def run(name, **overrides):

@@ -1,13 +1,13 @@
-"""Static actuator limits (phuav.limits): Sections III and VII of the paper."""
+"""Static actuator limits (phuav.control.limits): Sections III and VII of the paper."""
 
 import math
 
 import numpy as np
 import pytest
 
-from phuav import limits as L
-from phuav import se3
-from phuav.vehicle import BETAX, Hexarotor
+from phuav.control import limits as L
+from phuav.lie import se3
+from phuav.model.vehicle import BETAX, Hexarotor
 
 G = 9.81
 TOL_LIMIT = 1e-6  # N: a binding rotor sits this close to its limit

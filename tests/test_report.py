@@ -21,9 +21,9 @@ import tomllib
 import pytest
 
 import phuav
-from phuav.animation import animate
-from phuav.plotting import save_figures
-from phuav.report import to_toml, write_report
+from phuav.app.animation import animate
+from phuav.app.plotting import save_figures
+from phuav.app.report import to_toml, write_report
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 needs_chromium = pytest.mark.skipif(

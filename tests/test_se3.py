@@ -1,4 +1,4 @@
-"""Properties of phuav.se3: group axioms, hat/vee, the paper's identities (6)-(11),
+"""Properties of phuav.lie.se3: group axioms, hat/vee, the paper's identities (6)-(11),
 exp/log, the adjoint maps and the input checks.
 
 Conventions are those of MODEL.md §1: twists (ω, v) angular first, wrenches (τ, f),
@@ -22,7 +22,7 @@ import scipy.linalg
 from hypothesis import given
 from hypothesis import strategies as st
 
-from phuav import se3
+from phuav.lie import se3
 
 EPS = np.finfo(np.float64).eps
 TOL = 1e-10

@@ -25,22 +25,22 @@ def loaded_after(code: str, modules=HEAVY) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.parametrize("code", ["import phuav", "import phuav.cli", "import phuav.api"])
+@pytest.mark.parametrize("code", ["import phuav", "import phuav.app.cli", "import phuav.app.api"])
 def test_importing_the_package_and_cli_loads_no_heavy_library(code):
     loaded = loaded_after(code)
     assert not any(loaded.values()), {m for m, v in loaded.items() if v}
 
 
 def test_building_the_parser_loads_no_heavy_library():
-    loaded = loaded_after("import phuav.cli as c; c._parser(sweep=False)")
+    loaded = loaded_after("import phuav.app.cli as c; c._parser(sweep=False)")
     assert not any(loaded.values()), {m for m, v in loaded.items() if v}
-    # the arguments of `phuav sweep` need numpy (phuav.sweep), not the schema
-    loaded = loaded_after("import phuav.cli as c; c._parser()")
+    # the arguments of `phuav sweep` need numpy (phuav.app.sweep), not the schema
+    loaded = loaded_after("import phuav.app.cli as c; c._parser()")
     assert not any(v for m, v in loaded.items() if m != "numpy")
 
 
 def test_the_parser_without_sweep_arguments_prints_the_same_help():
-    from phuav.cli import _parser
+    from phuav.app.cli import _parser
 
     assert _parser(sweep=False).format_help() == _parser().format_help()
 
@@ -52,9 +52,9 @@ def test_public_names_are_still_there():
         assert getattr(phuav, name) is not None, name
     assert set(phuav.__all__) <= set(dir(phuav))
     from phuav import Simulator, se3
-    from phuav.simulator import Simulator as S
+    from phuav.sim.simulator import Simulator as S
 
-    assert Simulator is S and se3.exp is phuav.se3.exp
+    assert Simulator is S and se3.exp is phuav.lie.se3.exp
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         phuav.nope  # noqa: B018
 
@@ -94,7 +94,7 @@ def test_compiled_linear_algebra_works_without_scipy_linalg():
 def test_a_lazy_gufunc_pickles_by_reference():
     import pickle
 
-    from phuav import se3
+    from phuav.lie import se3
 
     assert pickle.loads(pickle.dumps(se3._g_so3_exp)) is se3._g_so3_exp
 
@@ -102,7 +102,7 @@ def test_a_lazy_gufunc_pickles_by_reference():
 def test_main_returns_to_an_in_process_caller_and_the_command_exits_with_its_status(tmp_path):
     # main() returns; console() (the `phuav` script) ends the process with the status
     code = (
-        "from phuav.cli import main\n"
+        "from phuav.app.cli import main\n"
         f"rc = main(['run', 'free-flight', '--duration', '0.05', '--no-plots', "
         f"'--out', {str(tmp_path)!r}])\n"
         "print('returned', rc)\n"
@@ -112,7 +112,7 @@ def test_main_returns_to_an_in_process_caller_and_the_command_exits_with_its_sta
     assert out.stdout.strip().splitlines()[-1] == "returned 0"
     assert (tmp_path / "log.csv").stat().st_size > 0
     bad = subprocess.run(
-        [sys.executable, "-m", "phuav.cli", "run", "no-such-scenario", "--out", str(tmp_path)],
+        [sys.executable, "-m", "phuav.app.cli", "run", "no-such-scenario", "--out", str(tmp_path)],
         capture_output=True,
         text=True,
         timeout=600,

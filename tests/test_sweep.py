@@ -19,12 +19,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from phuav.sweep import PAUSE_ENV, DaskMissingError, parse_vary, run_sweep
+from phuav.app.sweep import PAUSE_ENV, DaskMissingError, parse_vary, run_sweep
 
 #: the paper's K_o has equal co-stiffnesses (Assumption 1): expected, not the subject here
-pytestmark = pytest.mark.filterwarnings("ignore::phuav.controller.AssumptionWarning")
+pytestmark = pytest.mark.filterwarnings("ignore::phuav.control.ebpbc.AssumptionWarning")
 
-PHUAV = [sys.executable, "-m", "phuav.cli"]
+PHUAV = [sys.executable, "-m", "phuav.app.cli"]
 VARY = {"vehicle.mass": "1.6:1.9", "controller.K_d": "scale:0.8:1.2"}
 #: columns that depend on the run, not on where or when it ran
 VOLATILE = ["wall_time_s", "worker"]
@@ -126,7 +126,7 @@ def test_a_different_sweep_into_the_same_folder_is_refused(tmp_path):
 
 
 def test_a_scenario_file_is_pinned_by_its_contents(tmp_path):
-    from phuav.schema import builtin_text
+    from phuav.app.schema import builtin_text
 
     f = tmp_path / "mine.toml"
     f.write_text(builtin_text("free-flight"))

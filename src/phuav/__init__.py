@@ -23,52 +23,49 @@ TYPE_CHECKING = False  # typing.TYPE_CHECKING, without importing typing
 # phuav`` and the command line load numba, pydantic and friends only when a
 # command needs them.
 _LAZY = {
-    "se3": ".se3",
-    "scenario": ".api",
-    "simulate": ".api",
-    "EBPBC": ".controller",
-    "AssumptionWarning": ".controller",
-    "costiffness": ".controller",
-    "principal_axes": ".controller",
-    "stiffness": ".controller",
-    "Environment": ".environment",
-    "ForceSensor": ".environment",
-    "Wall": ".environment",
-    "Wind": ".environment",
-    "Keyframe": ".reference",
-    "Schedule": ".reference",
-    "Result": ".results",
-    "Status": ".results",
-    "Scenario": ".schema",
-    "ScenarioError": ".schema",
-    "Sensing": ".sensing",
-    "Timing": ".sensing",
-    "Simulator": ".simulator",
-    "Hexarotor": ".vehicle",
-    "LinearSpeedPWM": ".vehicle",
-    "Multirotor": ".vehicle",
-    "Rotor": ".vehicle",
+    "se3": ".lie.se3",
+    "scenario": ".app.api",
+    "simulate": ".app.api",
+    "EBPBC": ".control.ebpbc",
+    "AssumptionWarning": ".control.ebpbc",
+    "costiffness": ".control.ebpbc",
+    "principal_axes": ".control.ebpbc",
+    "stiffness": ".control.ebpbc",
+    "Environment": ".model.environment",
+    "ForceSensor": ".model.environment",
+    "Wall": ".model.environment",
+    "Wind": ".model.environment",
+    "Keyframe": ".model.reference",
+    "Schedule": ".model.reference",
+    "Result": ".sim.results",
+    "Status": ".sim.results",
+    "Scenario": ".app.schema",
+    "ScenarioError": ".app.schema",
+    "Sensing": ".model.sensing",
+    "Timing": ".model.sensing",
+    "Simulator": ".sim.simulator",
+    "Hexarotor": ".model.vehicle",
+    "LinearSpeedPWM": ".model.vehicle",
+    "Multirotor": ".model.vehicle",
+    "Rotor": ".model.vehicle",
 }
 
 if TYPE_CHECKING:  # pragma: no cover
-    from . import se3
-    from .api import scenario, simulate
-    from .controller import EBPBC, AssumptionWarning, costiffness, principal_axes, stiffness
-    from .environment import Environment, ForceSensor, Wall, Wind
-    from .reference import Keyframe, Schedule
-    from .results import Result, Status
-    from .schema import Scenario, ScenarioError
-    from .sensing import Sensing, Timing
-    from .simulator import Simulator
-    from .vehicle import Hexarotor, LinearSpeedPWM, Multirotor, Rotor
+    from phuav.app.api import scenario, simulate
+    from phuav.app.schema import Scenario, ScenarioError
+    from phuav.control.ebpbc import EBPBC, AssumptionWarning, costiffness, principal_axes, stiffness
+    from phuav.lie import se3
+    from phuav.model.environment import Environment, ForceSensor, Wall, Wind
+    from phuav.model.reference import Keyframe, Schedule
+    from phuav.model.sensing import Sensing, Timing
+    from phuav.model.vehicle import Hexarotor, LinearSpeedPWM, Multirotor, Rotor
+    from phuav.sim.results import Result, Status
+    from phuav.sim.simulator import Simulator
 
 
-#: Submodules reachable as attributes (``phuav.vehicle``), imported on first access.
-_SUBMODULES = {
-    "analysis", "animation", "api", "baseline", "cli", "controller", "dynamics",
-    "environment", "limits", "plotting", "reference", "report", "results", "schema",
-    "se3", "sensing", "simulator", "sweep", "vehicle",
-}  # fmt: skip
+#: Subpackages reachable as attributes (``phuav.model``), imported on first access;
+#: ``phuav.se3`` is :mod:`phuav.lie.se3`.
+_SUBMODULES = {"lie", "model", "control", "sim", "app"}
 
 
 def __getattr__(name: str):
@@ -78,7 +75,7 @@ def __getattr__(name: str):
     import importlib
 
     if mod is None or name == "se3":
-        value = importlib.import_module(f".{name}", __name__)
+        value = importlib.import_module(mod or f".{name}", __name__)
         globals()[name] = value
         return value
     m = importlib.import_module(mod, __name__)

@@ -59,8 +59,9 @@ def _source_keyed_cache_dir() -> str | None:
     if os.environ.get("NUMBA_CACHE_DIR"):
         return None
     h = hashlib.sha256(numba.__version__.encode())
-    for p in sorted(Path(__file__).parent.glob("*.py")):
-        h.update(p.name.encode())
+    root = Path(__file__).parent
+    for p in sorted(root.rglob("*.py")):  # every subpackage: a kernel may call into any
+        h.update(p.relative_to(root).as_posix().encode())
         h.update(p.read_bytes())
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     d = base / "phuav" / "numba" / h.hexdigest()[:16]

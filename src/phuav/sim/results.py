@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from . import _kernel as K
-from . import se3
-from ._jit import JIT, core, local
-from .controller import C_HCS
-from .dynamics import _twist_into
-from .se3 import _so3_log_into
-from .vehicle import per_vehicle
+from phuav._jit import JIT, core, local
+from phuav.control.ebpbc import C_HCS
+from phuav.lie import se3
+from phuav.lie.se3 import _so3_log_into
+from phuav.model.dynamics import _twist_into
+from phuav.model.vehicle import per_vehicle
+from phuav.sim import kernel as K
 
 __all__ = ["Result", "RunStats", "Status", "derive_energies", "energy_constants"]
 
@@ -210,7 +210,7 @@ class Result:
         ``mat=True`` adds ``log.mat`` (MATLAB, one variable per column plus
         ``columns``).  The same seed writes the same files, byte for byte.
         """
-        from . import __version__
+        from phuav import __version__
 
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
@@ -244,7 +244,7 @@ class Result:
 
     def plot(self, vehicle: int = 0):
         """Overview figure of one vehicle's run (returns the Figure)."""
-        from .plotting import plot_overview
+        from phuav.app.plotting import plot_overview
 
         return plot_overview(self, vehicle)
 

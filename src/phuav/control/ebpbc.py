@@ -28,9 +28,9 @@ import warnings
 
 import numpy as np
 
-from . import se3
-from ._jit import core, gufunc, inline_core, local
-from .se3 import _AdT_apply, _inv_into, _mul4_into
+from phuav._jit import core, gufunc, inline_core, local
+from phuav.lie import se3
+from phuav.lie.se3 import _AdT_apply, _inv_into, _mul4_into
 
 __all__ = ["EBPBC", "costiffness", "stiffness", "principal_axes", "AssumptionWarning"]
 
@@ -345,7 +345,7 @@ class EBPBC:
 
     def energy(self, inertia, H_IB, P, H_ID) -> np.ndarray:
         """Closed-loop energy H_cl = ½ Pᵀ I⁻¹ P + H_p (48), batched (...)."""
-        from .dynamics import kinetic_energy
+        from phuav.model.dynamics import kinetic_energy
 
         return kinetic_energy(inertia, P) + self.potential(H_IB, H_ID)
 

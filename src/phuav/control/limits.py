@@ -124,7 +124,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .vehicle import Hexarotor, Multirotor
+from phuav.model.vehicle import Hexarotor, Multirotor
 
 __all__ = [
     "GRAVITY",

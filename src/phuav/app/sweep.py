@@ -128,7 +128,7 @@ __all__ = [
 def _parse_value(text: str):
     """A TOML value (see :func:`phuav.schema._parse_value`); the schema (pydantic)
     is imported on first use, so that ``phuav`` builds its parser quickly."""
-    from .schema import _parse_value as parse
+    from phuav.app.schema import _parse_value as parse
 
     return parse(text)
 
@@ -400,7 +400,7 @@ def _leaf_type(ann) -> str:
 
 def _resolve(d: Distribution, base) -> Distribution:
     """Check ``d``'s field against the schema; fill in its type and the scenario's value."""
-    from .schema import Scenario
+    from phuav.app.schema import Scenario
 
     model, obj = Scenario, base
     keys = d.path.split(".")
@@ -580,7 +580,7 @@ def _outcome(res) -> dict:
 
 
 def _run_one(job: _Job, i: int) -> dict:
-    from .schema import ScenarioError, build, load_scenario
+    from phuav.app.schema import ScenarioError, build, load_scenario
 
     t0 = time.perf_counter()
     sim_seed, inputs, ov = job.draw(i)
@@ -694,7 +694,7 @@ def _read_parts(parts: Path, n: int):
 
 def _prepare_dir(out: Path, identity: dict) -> None:
     """Make ``out``; record the sweep in ``sweep.json``, or check that it is the same one."""
-    from . import __version__
+    from phuav import __version__
 
     out.mkdir(parents=True, exist_ok=True)
     meta = out / "sweep.json"
@@ -851,7 +851,7 @@ def _normalise_overrides(overrides) -> list[tuple[str, Any]]:
 
 def _source(scenario) -> tuple[str, str | None, str, str]:
     """(source for load_scenario, file text or None, sha256, label for sweep.json)."""
-    from .schema import scenario_source
+    from phuav.app.schema import scenario_source
 
     src = str(scenario)
     text, p = scenario_source(src)  # a ScenarioError names a missing file or suggests a name
@@ -927,7 +927,7 @@ def run_sweep(
     SweepInterrupted
         on Ctrl-C; finished chunks are saved and the same call resumes.
     """
-    from .schema import ScenarioError, build, load_scenario
+    from phuav.app.schema import ScenarioError, build, load_scenario
 
     n = _positive_int(n, "n (the number of runs)", "--n")
     if n is None:

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._jit import core, local
-from .se3 import _so3_exp_into
-from .vehicle import _nonneg
+from phuav._jit import core, local
+from phuav.lie.se3 import _so3_exp_into
+from phuav.model.vehicle import _nonneg
 
 __all__ = ["Sensing", "Timing"]
 

@@ -23,8 +23,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import se3
-from ._jit import core, gufunc
+from phuav._jit import core, gufunc
+from phuav.lie import se3
 
 __all__ = [
     "Rotor",
@@ -475,7 +475,7 @@ class Hexarotor(Multirotor):
         ``thrust_min`` defaults to :data:`phuav.limits.DEFAULT_IDLE_THRUST`, the
         idle thrust chosen from the paper's own limits (see that module).
         """
-        from .limits import DEFAULT_IDLE_THRUST
+        from phuav.control.limits import DEFAULT_IDLE_THRUST
 
         p = dict(BETAX)
         p.update(overrides)

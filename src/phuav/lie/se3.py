@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from ._jit import _D4, _D6, core, gufunc, inline_core, local
+from phuav._jit import _D4, _D6, core, gufunc, inline_core, local
 
 __all__ = [
     "hat",

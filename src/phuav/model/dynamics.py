@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import core, gufunc
+from phuav._jit import core, gufunc
 
 __all__ = ["hamiltonian", "kinetic_energy", "momentum_rhs", "twist_from_momentum"]
 

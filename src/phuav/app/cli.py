@@ -57,7 +57,7 @@ def _parser(sweep: bool = True) -> argparse.ArgumentParser:
 
     sw = sub.add_parser("sweep", help="run N perturbed copies of a scenario (Monte Carlo)")
     if sweep:
-        from .sweep import add_sweep_arguments
+        from phuav.app.sweep import add_sweep_arguments
 
         add_sweep_arguments(sw)
 
@@ -126,7 +126,7 @@ def _exit_now(rc: int) -> None:
 
 def _dispatch(args) -> int:
     if args.cmd == "list":
-        from .schema import builtin_names, load_scenario
+        from phuav.app.schema import builtin_names, load_scenario
 
         for n in builtin_names():
             with warnings.catch_warnings():
@@ -135,27 +135,27 @@ def _dispatch(args) -> int:
             print(f"{n:16s} {sc.description}")
         return 0
     if args.cmd == "show":
-        from .schema import builtin_text
+        from phuav.app.schema import builtin_text
 
         print(builtin_text(args.name), end="")
         return 0
     if args.cmd == "limits":
         return _limits(args)
     if args.cmd == "report":
-        from .report import write_report
+        from phuav.app.report import write_report
 
         print(f"wrote {write_report(args.dir)}")
         return 0
     if args.cmd == "sweep":
-        from .sweep import run_sweep_cli
+        from phuav.app.sweep import run_sweep_cli
 
         return run_sweep_cli(args)
     return _run(args)
 
 
 def _limits(args) -> int:
-    from . import limits
-    from .vehicle import Hexarotor
+    from phuav.control import limits
+    from phuav.model.vehicle import Hexarotor
 
     veh = Hexarotor.betax(thrust_min=args.idle, alpha_deg=args.alpha)
     print(limits.format_report(veh))
@@ -169,7 +169,7 @@ def _limits(args) -> int:
 
 
 def _run(args) -> int:
-    from .schema import build, load_scenario
+    from phuav.app.schema import build, load_scenario
 
     overrides = list(args.set)
     if args.duration is not None:
@@ -192,11 +192,11 @@ def _run(args) -> int:
     res.meta["scenario_name"] = sc.name
     res.save(out, scenario=sc.model_dump(mode="json"), parquet=args.parquet, mat=args.mat)
     if not args.no_plots:
-        from .plotting import save_figures
+        from phuav.app.plotting import save_figures
 
         save_figures(res, out, kind=sc.name)
     if args.animate:
-        from .animation import animate
+        from phuav.app.animation import animate
 
         animate(res, out / "animation.gif")
     _print_summary(res, sc, out, wall, plots=not args.no_plots)

@@ -47,10 +47,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._jit import JIT, borrow, core, inline_core, local
-from .controller import _damping_power, _ebpbc_wrench_into
-from .dynamics import _pdot_into, _twist_into
-from .se3 import _ad_apply, _mul4_into, _se3_exp_into
+from phuav._jit import JIT, borrow, core, inline_core, local
+from phuav.control.ebpbc import _damping_power, _ebpbc_wrench_into
+from phuav.lie.se3 import _ad_apply, _mul4_into, _se3_exp_into
+from phuav.model.dynamics import _pdot_into, _twist_into
 
 # vehicle parameters (per vehicle)
 V_M, V_G, V_JINV, V_RE, V_MEFF = 0, 1, 2, 11, 14

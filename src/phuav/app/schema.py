@@ -4,7 +4,7 @@ A scenario names the vehicle, the controller and its gains, the environment,
 sensing and timing, the set-points over time, the duration and the seed.  The
 schema (pydantic) documents every field with its unit, fills defaults, and
 rejects unknown keys with a suggestion.  Built-in scenarios ship as TOML files
-in ``phuav/scenarios/``; ``phuav show NAME`` prints one for copying.
+in ``phuav/app/scenarios/``; ``phuav show NAME`` prints one for copying.
 """
 
 from __future__ import annotations
@@ -222,13 +222,13 @@ def _explain(err: ValidationError, source: str) -> ScenarioError:
 
 def builtin_names() -> list[str]:
     """Names of the scenarios that ship with phuav."""
-    d = resources.files("phuav") / "scenarios"
+    d = resources.files("phuav.app") / "scenarios"
     return sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".toml"))
 
 
 def builtin_text(name: str) -> str:
     """The TOML text of a built-in scenario."""
-    p = resources.files("phuav") / "scenarios" / f"{name}.toml"
+    p = resources.files("phuav.app") / "scenarios" / f"{name}.toml"
     if not p.is_file():
         cands = difflib.get_close_matches(name, builtin_names(), n=1)
         hint = f"; did you mean '{cands[0]}'?" if cands else ""
@@ -337,13 +337,13 @@ def _check_gains(sc: Scenario, src: str):
 # ------------------------------------------------------------------ building
 def build(sc: Scenario):
     """Turn a scenario into (Simulator, H0, T0) ready to run."""
-    from . import se3
-    from .controller import EBPBC
-    from .environment import Environment, ForceSensor, Wall, Wind
-    from .reference import Schedule
-    from .sensing import Sensing, Timing
-    from .simulator import Simulator
-    from .vehicle import Hexarotor
+    from phuav.control.ebpbc import EBPBC
+    from phuav.lie import se3
+    from phuav.model.environment import Environment, ForceSensor, Wall, Wind
+    from phuav.model.reference import Schedule
+    from phuav.model.sensing import Sensing, Timing
+    from phuav.model.vehicle import Hexarotor
+    from phuav.sim.simulator import Simulator
 
     v = sc.vehicle
     J = _matrix(v.J, 3, "vehicle.J")

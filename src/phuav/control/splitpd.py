@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 
-from .controller import _matrix, _require_pd
-from .se3 import vee
+from phuav.control.ebpbc import _matrix, _require_pd
+from phuav.lie.se3 import vee
 
 __all__ = ["SplitPD"]
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import se3
+from phuav.lie import se3
 
 __all__ = ["Keyframe", "Schedule"]
 

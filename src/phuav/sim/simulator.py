@@ -48,15 +48,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _kernel as K
-from . import _loop as L
-from . import se3
-from .controller import C_M, C_SIZE, EBPBC, _g_wrench
-from .environment import Environment, GustState, SensorState
-from .reference import Schedule
-from .results import Result, RunStats, energy_constants
-from .sensing import Estimator, Sensing, Timing
-from .vehicle import Multirotor, allocation_rows, per_vehicle
+from phuav.control.ebpbc import C_M, C_SIZE, EBPBC, _g_wrench
+from phuav.lie import se3
+from phuav.model.environment import Environment, GustState, SensorState
+from phuav.model.reference import Schedule
+from phuav.model.sensing import Estimator, Sensing, Timing
+from phuav.model.vehicle import Multirotor, allocation_rows, per_vehicle
+from phuav.sim import kernel as K
+from phuav.sim import loop as L
+from phuav.sim.results import Result, RunStats, energy_constants
 
 __all__ = ["Simulator", "simulate_closed_loop"]
 

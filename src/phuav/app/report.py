@@ -200,7 +200,7 @@ def write_report(run_dir, *, out=None) -> Path:
 
 
 def _page(d, meta, columns, n_rows, t_span, images) -> str:
-    from . import __version__
+    from phuav import __version__
 
     e = html.escape
     scenario = meta.get("scenario")

@@ -28,8 +28,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._jit import core, local
-from ._kernel import (
+from phuav._jit import core, local
+from phuav.model.vehicle import _nonneg
+from phuav.sim.kernel import (
     E_DLIN,
     E_DQUAD,
     E_SIZE,
@@ -41,7 +42,6 @@ from ._kernel import (
     E_WN,
     E_WP,
 )
-from .vehicle import _nonneg
 
 __all__ = ["Wall", "Wind", "ForceSensor", "Environment"]
 

@@ -40,15 +40,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from . import _kernel as K
-from ._jit import JIT, borrow, core, local
-from .controller import C_HCS, C_M, _ebpbc_potential, _ebpbc_wrench_into, _unpack_into
-from .dynamics import _twist_into
-from .environment import _gust_advance, _sensor_read_into
-from .results import _energy_terms, _stats_update
-from .se3 import _mul4_into
-from .sensing import _measure_into
-from .vehicle import A_HI, A_LO, _allocate_into
+from phuav._jit import JIT, borrow, core, local
+from phuav.control.ebpbc import C_HCS, C_M, _ebpbc_potential, _ebpbc_wrench_into, _unpack_into
+from phuav.lie.se3 import _mul4_into
+from phuav.model.dynamics import _twist_into
+from phuav.model.environment import _gust_advance, _sensor_read_into
+from phuav.model.sensing import _measure_into
+from phuav.model.vehicle import A_HI, A_LO, _allocate_into
+from phuav.sim import kernel as K
+from phuav.sim.results import _energy_terms, _stats_update
 
 # settings gp
 (G_DT_C, G_H, G_NSUB, G_NTICKS, G_LOGEVERY, G_SUMMARY, G_IDEAL, G_HASCTRL, G_DELAY) = range(9)

@@ -16,7 +16,7 @@ def scenario(name_or_path: str | Path, overrides=None, **fields):
     arguments name top-level fields (``duration=60``) or use ``__`` for dots
     (``controller__K_t=[20, 20, 20]``).
     """
-    from .schema import load_scenario
+    from phuav.app.schema import load_scenario
 
     return load_scenario(name_or_path, overrides, **fields)
 
@@ -27,7 +27,7 @@ def simulate(sc, *, progress=None, quiet_warnings: bool = False):
     Returns the :class:`~phuav.results.Result`, which remembers the scenario
     (``result.meta["scenario"]``) so that ``result.save(dir)`` records it.
     """
-    from .schema import Scenario, build, load_scenario
+    from phuav.app.schema import Scenario, build, load_scenario
 
     if not isinstance(sc, Scenario):
         sc = load_scenario(sc)

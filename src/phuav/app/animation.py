@@ -75,7 +75,7 @@ def animate(
     """
     from matplotlib import animation as mpl_animation
 
-    from .vehicle import Multirotor
+    from phuav.model.vehicle import Multirotor
 
     path = Path(path)
     suffix = path.suffix.lower()
@@ -120,7 +120,7 @@ def animate(
 # ------------------------------------------------------------------ pieces
 def _model_of(result):
     """The run's betaX geometry (from its scenario), else the default betaX."""
-    from .vehicle import Hexarotor
+    from phuav.model.vehicle import Hexarotor
 
     cfg = ((result.meta or {}).get("scenario") or {}).get("vehicle") or {}
     keys = ("L", "alpha_deg", "ee_control_point", "com_offset")
@@ -188,7 +188,7 @@ def _scene(result, i, model, frames, speed):
     from matplotlib.ticker import MaxNLocator
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from .plotting import _ROTOR_COLORS
+    from phuav.app.plotting import _ROTOR_COLORS
 
     s = result.series
     t, H, HID = s["t"], s["H"][:, i], s["HID"][:, i]

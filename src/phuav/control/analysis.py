@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import se3
-from .controller import EBPBC, AssumptionWarning, _matrix, _require_pd, principal_axes
+from phuav.control.ebpbc import EBPBC, AssumptionWarning, _matrix, _require_pd, principal_axes
+from phuav.lie import se3
 
 __all__ = [
     "Equilibrium",

@@ -1,0 +1,1 @@
+"""The application: scenario files, the command line, files, plots, reports, sweeps."""

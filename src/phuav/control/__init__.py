@@ -1,0 +1,1 @@
+"""Controllers and their analysis: EB-PBC, baselines, equilibria, actuator limits."""

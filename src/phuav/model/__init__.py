@@ -1,0 +1,1 @@
+"""The vehicle and its world: rigid body, rotors, environment, sensing, set-points."""

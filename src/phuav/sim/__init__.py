@@ -1,0 +1,1 @@
+"""The simulator: declared layouts, the compiled loop and kernel, results."""
