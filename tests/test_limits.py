@@ -7,7 +7,8 @@ import pytest
 
 from phuav.control import limits as L
 from phuav.lie import se3
-from phuav.model.vehicle import BETAX, Hexarotor
+from phuav.model import betax as betax_numbers
+from phuav.model.vehicle import BETAX, Hexarotor, Rotor
 
 G = 9.81
 TOL_LIMIT = 1e-6  # N: a binding rotor sits this close to its limit
@@ -227,11 +228,31 @@ def test_force_set_metrics(betax):
     assert m["force_volume"] > 0.0
 
 
+# ------------------------------------------------------------------ the betaX numbers
+def test_the_betax_numbers_have_one_home(betax):
+    """phuav.model.betax holds them; the vehicle, a rotor and a scenario read them there."""
+    from phuav.app.schema import Scenario
+
+    assert BETAX is betax_numbers.BETAX
+    cfg = Scenario().vehicle
+    for k, v in BETAX.items():
+        assert getattr(cfg, k) == (list(v) if isinstance(v, tuple) else v), k
+    assert cfg.thrust_min is None  # Hexarotor.betax() then takes IDLE_THRUST
+    rotor = Rotor(position=(1.0, 0.0, 0.0), axis=(0.0, 0.0, 1.0), spin=1)
+    for k in ("drag_ratio", "k_f", "omega_max", "tau_m"):
+        assert getattr(rotor, k) == BETAX[k], k
+        assert getattr(betax.rotors[0], k) == BETAX[k], k
+    assert betax.mass == BETAX["mass"]
+    np.testing.assert_array_equal(np.diag(betax.J), BETAX["J"])
+    np.testing.assert_array_equal(betax.thrust_min, betax_numbers.IDLE_THRUST)
+
+
 # ------------------------------------------------------------------ idle thrust
 def test_default_idle_thrust_equals_fit(betax):
     fit = L.fit_idle_thrust()
     assert L.DEFAULT_IDLE_THRUST == pytest.approx(fit.thrust_min, abs=1e-3)
     np.testing.assert_allclose(betax.thrust_min, L.DEFAULT_IDLE_THRUST)
+    assert L.DEFAULT_IDLE_THRUST is betax_numbers.IDLE_THRUST  # an alias, not a copy
     # the documented predictions
     assert fit.max_roll_deg == pytest.approx(25.92, abs=0.01)
     assert fit.max_push == pytest.approx(9.62, abs=0.01)

@@ -65,10 +65,12 @@ def _parser(sweep: bool = True) -> argparse.ArgumentParser:
     s = sub.add_parser("show", help="print a built-in scenario's TOML, for copying")
     s.add_argument("name")
 
+    from phuav.model.betax import BETAX  # plain numbers, no imports
+
     li = sub.add_parser("limits", help="actuator limits: largest hover roll and push force")
     li.add_argument("--out", default=None, help="folder for the trade-off plot")
     li.add_argument("--idle", type=float, default=None, help="idle thrust (N)")
-    li.add_argument("--alpha", type=float, default=47.0, help="cant angle α* (deg)")
+    li.add_argument("--alpha", type=float, default=BETAX["alpha_deg"], help="cant angle α* (deg)")
     return p
 
 

@@ -18,6 +18,8 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from phuav.model.betax import BETAX
+
 __all__ = [
     "Scenario",
     "ScenarioError",
@@ -39,23 +41,25 @@ class _Model(BaseModel):
 
 
 class VehicleCfg(_Model):
-    """The vehicle (MODEL.md §2); defaults are the paper's betaX."""
+    """The vehicle (MODEL.md §2); defaults are the paper's betaX (:mod:`phuav.model.betax`)."""
 
     preset: Literal["betax"] = Field("betax", description="vehicle family")
-    mass: float = Field(1.73, gt=0, description="kg")
+    mass: float = Field(BETAX["mass"], gt=0, description="kg")
     J: list[float] = Field(
-        [0.05097, 0.05027, 0.09434], description="kg m^2: diagonal (3) or row-major 3x3 (9)"
+        list(BETAX["J"]), description="kg m^2: diagonal (3) or row-major 3x3 (9)"
     )
-    L: float = Field(0.34, gt=0, description="m, arm length")
-    alpha_deg: float = Field(47.0, gt=0, lt=90, description="deg, cant angle α*")
-    drag_ratio: float = Field(0.0135, ge=0, description="m, drag-to-thrust ratio γ")
-    k_f: float = Field(2.031e-5, gt=0, description="N/(rad/s)^2, thrust constant")
-    omega_max: float = Field(920.0, gt=0, description="rad/s, top rotor speed")
+    L: float = Field(BETAX["L"], gt=0, description="m, arm length")
+    alpha_deg: float = Field(BETAX["alpha_deg"], gt=0, lt=90, description="deg, cant angle α*")
+    drag_ratio: float = Field(BETAX["drag_ratio"], ge=0, description="m, drag-to-thrust ratio γ")
+    k_f: float = Field(BETAX["k_f"], gt=0, description="N/(rad/s)^2, thrust constant")
+    omega_max: float = Field(BETAX["omega_max"], gt=0, description="rad/s, top rotor speed")
     thrust_min: float | None = Field(
-        None, ge=0, description="N, idle thrust (default: phuav.limits)"
+        None, ge=0, description="N, idle thrust (default: phuav.model.betax.IDLE_THRUST)"
     )
-    tau_m: float = Field(0.0182, ge=0, description="s, motor time constant")
-    ee_control_point: float = Field(0.5, description="m, end-effector tip along body +x")
+    tau_m: float = Field(BETAX["tau_m"], ge=0, description="s, motor time constant")
+    ee_control_point: float = Field(
+        BETAX["ee_control_point"], description="m, end-effector tip along body +x"
+    )
     com_offset: Vec3 = Field(
         [0.0, 0.0, 0.0],
         description="m, true CoM from the geometric centre; the "

@@ -124,6 +124,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from phuav.model.betax import BETAX, IDLE_THRUST
 from phuav.model.vehicle import Hexarotor, Multirotor
 
 __all__ = [
@@ -153,13 +154,13 @@ __all__ = [
 GRAVITY = 9.81
 """Gravitational acceleration g (m/s²); inertial z points up (MODEL.md §1)."""
 
-DEFAULT_IDLE_THRUST = 0.3496
-"""Default idle thrust λ_min (N) of :meth:`Hexarotor.betax`.
+DEFAULT_IDLE_THRUST = IDLE_THRUST
+"""Default idle thrust λ_min (N) of :meth:`Hexarotor.betax` (its home: ``phuav.model.betax``).
 
 Chosen by :func:`fit_idle_thrust` (least squares on the relative errors of the
 paper's max hover roll 25° and max push 10 N); see the module docstring.  A
-literal so that importing this module stays cheap; a test checks it equals
-``fit_idle_thrust().thrust_min`` to 1e-3 N.
+literal (in :mod:`phuav.model.betax`) so that importing this module stays
+cheap; a test checks it equals ``fit_idle_thrust().thrust_min`` to 1e-3 N.
 """
 
 PAPER_MAX_ROLL_DEG = 25.0
@@ -849,11 +850,12 @@ def plot_limits(alphas_deg=None, idle_thrusts=None, *, table=None, **overrides):
         label = f"λ_min = {t:.4g} N" + (" (default)" if t == DEFAULT_IDLE_THRUST else "")
         ax_r.plot(a, table["max_roll_deg"][:, j], label=label)
         ax_p.plot(a, table["max_push"][:, j], label=label)
+    alpha = BETAX["alpha_deg"]  # the paper's α*
     for ax, ref, unit in ((ax_r, PAPER_MAX_ROLL_DEG, "°"), (ax_p, PAPER_MAX_PUSH, " N")):
-        ax.axvline(47.0, color="0.4", ls="--", lw=1.0)
+        ax.axvline(alpha, color="0.4", ls="--", lw=1.0)
         ax.axhline(ref, color="0.4", ls=":", lw=1.0)
         ax.plot(
-            [47.0], [ref], marker="*", ms=12, color="k", ls="none", label=f"paper: {ref:g}{unit}"
+            [alpha], [ref], marker="*", ms=12, color="k", ls="none", label=f"paper: {ref:g}{unit}"
         )
         ax.set_xlabel("cant angle α* (deg)")
         ax.grid(True, alpha=0.3)

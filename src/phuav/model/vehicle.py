@@ -7,7 +7,7 @@ body control wrench is (12)::
     W^B_c = (τ, f) = M λ,   column k of M = (ξ_k × u_k + γ σ_k u_k ; u_k).
 
 ``Hexarotor.betax()`` is the paper's fixed-tilt planar hexarotor with the
-parameters of MODEL.md §2.
+parameters of MODEL.md §2 (:mod:`phuav.model.betax`, each number with its source).
 
 Actuation (as on the real vehicle): the desired wrench is allocated by
 ``λ = M⁺ W`` (``M⁻¹`` for six rotors) and clipped to ``[thrust_min,
@@ -25,6 +25,8 @@ import numpy as np
 
 from phuav._jit import core, gufunc
 from phuav.lie import se3
+from phuav.model.betax import BETAX, IDLE_THRUST
+from phuav.model.betax import EE_LENGTH as EE_LENGTH  # re-exported (drawings)
 
 __all__ = [
     "Rotor",
@@ -80,11 +82,11 @@ class Rotor:
     position: tuple[float, float, float]
     axis: tuple[float, float, float]
     spin: int
-    drag_ratio: float = 0.0135
-    k_f: float = 2.031e-5
-    omega_max: float = 920.0
+    drag_ratio: float = BETAX["drag_ratio"]
+    k_f: float = BETAX["k_f"]
+    omega_max: float = BETAX["omega_max"]
     thrust_min: float = 0.0
-    tau_m: float = 0.0182
+    tau_m: float = BETAX["tau_m"]
 
     def __post_init__(self):
         pos = _finite("rotor position", self.position)
@@ -397,22 +399,6 @@ class Multirotor:
         return replace(self, rotors=tuple(replace(r, **changes) for r in self.rotors))
 
 
-#: Paper's vehicle, MODEL.md §2.
-BETAX = dict(
-    mass=1.73,
-    J=(0.05097, 0.05027, 0.09434),
-    L=0.34,
-    alpha_deg=47.0,
-    drag_ratio=0.0135,
-    k_f=2.031e-5,
-    omega_max=920.0,
-    tau_m=0.0182,
-    ee_control_point=0.5,
-)
-#: Length of the betaX's end-effector rod along body +x (m), for drawings.
-EE_LENGTH = 0.55
-
-
 class Hexarotor(Multirotor):
     """Planar hexarotor with alternating fixed cant angles (Section III-A)."""
 
@@ -472,15 +458,13 @@ class Hexarotor(Multirotor):
     def betax(cls, *, thrust_min: float | None = None, **overrides) -> Hexarotor:
         """The authors' betaX (MODEL.md §2); any parameter can be overridden.
 
-        ``thrust_min`` defaults to :data:`phuav.limits.DEFAULT_IDLE_THRUST`, the
-        idle thrust chosen from the paper's own limits (see that module).
+        ``thrust_min`` defaults to :data:`phuav.model.betax.IDLE_THRUST`, the
+        idle thrust chosen from the paper's own limits (docs/limits.md).
         """
-        from phuav.control.limits import DEFAULT_IDLE_THRUST
-
         p = dict(BETAX)
         p.update(overrides)
         return cls.planar(
-            thrust_min=DEFAULT_IDLE_THRUST if thrust_min is None else thrust_min,
+            thrust_min=IDLE_THRUST if thrust_min is None else thrust_min,
             name="betaX",
             **p,
         )
