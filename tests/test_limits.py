@@ -247,6 +247,12 @@ def test_the_betax_numbers_have_one_home(betax):
     np.testing.assert_array_equal(betax.thrust_min, betax_numbers.IDLE_THRUST)
 
 
+def test_gravity_has_one_home():
+    from phuav.model.constants import GRAVITY
+
+    assert L.GRAVITY is GRAVITY == G
+
+
 # ------------------------------------------------------------------ idle thrust
 def test_default_idle_thrust_equals_fit(betax):
     fit = L.fit_idle_thrust()

@@ -125,6 +125,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from phuav.model.betax import BETAX, IDLE_THRUST
+from phuav.model.constants import GRAVITY  # re-exported: phuav.control.limits.GRAVITY
 from phuav.model.vehicle import Hexarotor, Multirotor
 
 __all__ = [
@@ -151,8 +152,6 @@ __all__ = [
     "format_report",
 ]
 
-GRAVITY = 9.81
-"""Gravitational acceleration g (m/s²); inertial z points up (MODEL.md §1)."""
 
 DEFAULT_IDLE_THRUST = IDLE_THRUST
 """Default idle thrust λ_min (N) of :meth:`Hexarotor.betax` (its home: ``phuav.model.betax``).
