@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import difflib
 import tomllib
+import types
+import typing
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal
@@ -19,6 +21,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from phuav.model.betax import BETAX
+from phuav.model.checks import matrix, require_positive_definite
 
 __all__ = [
     "Scenario",
@@ -198,9 +201,17 @@ def _fields_of(model: type[BaseModel], path: tuple) -> list[str]:
     return list(m.model_fields)
 
 
-def _submodel(ann):
+def _submodel(ann, *, in_lists: bool = True):
+    """The table (a pydantic model) a field's annotation holds, or None for a value.
+
+    ``X``, ``X | None`` give ``X``; so does ``list[X]`` (a list of tables, such
+    as ``reference.keyframes``) unless ``in_lists`` is false, as for the sweep,
+    which can only vary a value.
+    """
     if isinstance(ann, type) and issubclass(ann, BaseModel):
         return ann
+    if not in_lists and typing.get_origin(ann) not in (typing.Union, types.UnionType):
+        return None
     for a in getattr(ann, "__args__", ()) or ():
         if isinstance(a, type) and issubclass(a, BaseModel):
             return a
@@ -312,29 +323,24 @@ def load_scenario(name_or_path: str | Path, overrides=None, **kw) -> Scenario:
     return sc
 
 
-def _matrix(vals, n, name):
-    a = np.asarray(vals, dtype=np.float64)
-    if a.size == n:
-        return np.diag(a)
-    if a.size == n * n:
-        return a.reshape(n, n)
-    raise ScenarioError(f"{name} must have {n} (diagonal) or {n * n} entries; got {a.size}")
+def _matrix(vals, n, name, unit, *, symmetric=False):
+    """A scenario's matrix: n numbers (the diagonal) or n² (row-major), see :func:`matrix`."""
+    try:
+        return matrix(name, vals, n, unit, row_major=True, symmetric=symmetric)
+    except ValueError as e:
+        raise ScenarioError(str(e)) from None
+
+
+_GAIN_UNITS = {"K_t": "N/m", "K_o": "N m/rad", "K_d": "N m s/rad, then N s/m"}
 
 
 def _check_gains(sc: Scenario, src: str):
     c = sc.controller
     try:
         for name, vals, n in (("K_t", c.K_t, 3), ("K_o", c.K_o, 3), ("K_d", c.K_d, 6)):
-            M = _matrix(vals, n, f"controller.{name}")
-            if not np.allclose(M, M.T, atol=1e-12):
-                raise ScenarioError(f"controller.{name} must be symmetric")
-            ev, evec = np.linalg.eigh(0.5 * (M + M.T))
-            if ev[0] <= 0:
-                raise ScenarioError(
-                    f"controller.{name} must be positive definite; its eigenvalue {ev[0]:.4g} "
-                    f"along axis {np.round(evec[:, 0], 3).tolist()} is not"
-                )
-    except ScenarioError as e:
+            M = _matrix(vals, n, f"controller.{name}", _GAIN_UNITS[name], symmetric=True)
+            require_positive_definite(f"controller.{name}", M)
+    except ValueError as e:
         raise ScenarioError(f"{src}: {e}") from None
 
 
@@ -350,7 +356,7 @@ def build(sc: Scenario):
     from phuav.sim.simulator import Simulator
 
     v = sc.vehicle
-    J = _matrix(v.J, 3, "vehicle.J")
+    J = _matrix(v.J, 3, "vehicle.J", "kg m^2")
 
     def betax(com_offset):
         return Hexarotor.betax(
@@ -373,9 +379,9 @@ def build(sc: Scenario):
     c = sc.controller
     H_B_CS = veh.H_B_CS_tip if c.center_of_stiffness == "tip" else np.eye(4)
     ctrl = EBPBC(
-        K_t=_matrix(c.K_t, 3, "K_t"),
-        K_o=_matrix(c.K_o, 3, "K_o"),
-        K_d=_matrix(c.K_d, 6, "K_d"),
+        K_t=_matrix(c.K_t, 3, "K_t", _GAIN_UNITS["K_t"]),
+        K_o=_matrix(c.K_o, 3, "K_o", _GAIN_UNITS["K_o"]),
+        K_d=_matrix(c.K_d, 6, "K_d", _GAIN_UNITS["K_d"]),
         mass=c.mass if c.mass is not None else veh.mass,
         H_B_CS=H_B_CS,
     )

@@ -363,19 +363,6 @@ def _path_of(key: str) -> str:
 
 
 # ================================================================== schema checks
-def _submodel(ann):
-    from pydantic import BaseModel
-
-    if isinstance(ann, type) and issubclass(ann, BaseModel):
-        return ann
-    if typing.get_origin(ann) not in (typing.Union, types.UnionType):
-        return None  # a list of tables (reference.keyframes) is a value here
-    for a in typing.get_args(ann):
-        if isinstance(a, type) and issubclass(a, BaseModel):
-            return a
-    return None
-
-
 def _leaf_type(ann) -> str:
     """'float', 'int', 'bool', 'str', 'vector' (list of numbers) or 'other'."""
     origin = typing.get_origin(ann)
@@ -400,7 +387,7 @@ def _leaf_type(ann) -> str:
 
 def _resolve(d: Distribution, base) -> Distribution:
     """Check ``d``'s field against the schema; fill in its type and the scenario's value."""
-    from phuav.app.schema import Scenario
+    from phuav.app.schema import Scenario, _submodel
 
     model, obj = Scenario, base
     keys = d.path.split(".")
@@ -422,7 +409,7 @@ def _resolve(d: Distribution, base) -> Distribution:
                 "(`phuav show NAME` prints a scenario's fields)"
             )
         obj = getattr(obj, k, None) if obj is not None else None
-        sub = _submodel(f.annotation)
+        sub = _submodel(f.annotation, in_lists=False)  # a list of tables is a value here
         if depth < len(keys) - 1:
             if sub is None:
                 raise ValueError(

@@ -37,8 +37,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from phuav.control.ebpbc import EBPBC, AssumptionWarning, _matrix, _require_pd, principal_axes
+from phuav.control.ebpbc import EBPBC, AssumptionWarning, principal_axes
 from phuav.lie import se3
+from phuav.model.checks import matrix, require_positive_definite
 
 __all__ = [
     "Equilibrium",
@@ -221,8 +222,8 @@ def tip_impedance(ctrl, inertia, H_B_E=None):
         with Ψ_CS = Ψ_E, so it must equal the controller's centre of stiffness.
     """
     ctrl = _check_ctrl(ctrl)
-    I6 = _matrix("inertia", inertia, (6, 6), "kg m^2 and kg")
-    _require_pd("inertia", I6)
+    I6 = matrix("inertia", inertia, 6, "kg m^2 and kg")
+    require_positive_definite("inertia", I6)
     H = ctrl.H_B_CS if H_B_E is None else se3.check_pose(H_B_E, "H_B_E")
     if np.max(np.abs(H - ctrl.H_B_CS)) > 1e-9:
         raise ValueError(

@@ -125,6 +125,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from phuav.model.betax import BETAX, IDLE_THRUST
+from phuav.model.checks import finite
 from phuav.model.constants import GRAVITY  # re-exported: phuav.control.limits.GRAVITY
 from phuav.model.vehicle import Hexarotor, Multirotor
 
@@ -271,16 +272,6 @@ def _check_vehicle(vehicle) -> Multirotor:
     return vehicle
 
 
-def _finite(name: str, value) -> np.ndarray:
-    try:
-        a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a real number or array; got {value!r}") from exc
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite; got {value!r}")
-    return a
-
-
 def _direction(direction) -> int:
     if direction not in (1, -1):
         raise ValueError(f"direction must be +1 or -1; got {direction!r}")
@@ -310,9 +301,9 @@ def hover_wrench(vehicle, roll=0.0, pitch=0.0, push=0.0) -> np.ndarray:
     ndarray, shape (..., 6)
     """
     v = _check_vehicle(vehicle)
-    phi = _finite("roll", roll)
-    th = _finite("pitch", pitch)
-    p = _finite("push", push)
+    phi = finite("roll", roll)
+    th = finite("pitch", pitch)
+    p = finite("push", push)
     phi, th, p = np.broadcast_arrays(phi, th, p)
     z_b = np.stack([-np.sin(th), np.sin(phi) * np.cos(th), np.cos(phi) * np.cos(th)], axis=-1)
     xi_e = np.asarray(v.H_B_E[:3, 3])
@@ -368,7 +359,7 @@ def thrust_margin(vehicle, thrusts) -> np.ndarray:
     ndarray, shape (...)
     """
     v = _check_vehicle(vehicle)
-    lam = _finite("thrusts", thrusts)
+    lam = finite("thrusts", thrusts)
     if lam.shape[-1:] != (v.n_rotors,):
         raise ValueError(f"thrusts must have shape (..., {v.n_rotors}); got {lam.shape}")
     lo, hi = v.thrust_min, v.thrust_max
@@ -395,7 +386,7 @@ def wrench_margin(vehicle, W) -> np.ndarray:
     ndarray, shape (...)
     """
     v = _check_vehicle(vehicle)
-    W = _finite("W", W)
+    W = finite("W", W)
     if W.shape[-1:] != (6,):
         raise ValueError(f"W must have shape (..., 6) (torque, force); got {W.shape}")
     return thrust_margin(v, W @ np.asarray(v.allocation_pinv).T)
@@ -574,8 +565,8 @@ def max_push_force(vehicle, roll=0.0, pitch=0.0, *, tol: float = BIND_TOL) -> Li
         If the vehicle cannot hover at that attitude at all.
     """
     v = _check_vehicle(vehicle)
-    r = float(_finite("roll", roll))
-    p = float(_finite("pitch", pitch))
+    r = float(finite("roll", roll))
+    p = float(finite("pitch", pitch))
     lam0 = hover_thrusts(v, r, p, 0.0)
     _require_feasible(v, lam0, f"roll={r:.4g} rad, pitch={p:.4g} rad")
     d = hover_thrusts(v, r, p, 1.0) - lam0
@@ -603,12 +594,12 @@ def max_hover_force(vehicle, direction, roll=0.0, pitch=0.0, *, tol: float = BIN
     Limit (``value`` in N).
     """
     v = _check_vehicle(vehicle)
-    e = _finite("direction", direction)
+    e = finite("direction", direction)
     if e.shape != (3,) or not np.linalg.norm(e) > 1e-12:
         raise ValueError(f"direction must be a non-zero 3-vector; got {direction!r}")
     e = e / np.linalg.norm(e)
-    r = float(_finite("roll", roll))
-    p = float(_finite("pitch", pitch))
+    r = float(finite("roll", roll))
+    p = float(finite("pitch", pitch))
     lam0 = hover_thrusts(v, r, p, 0.0)
     _require_feasible(v, lam0, f"roll={r:.4g} rad, pitch={p:.4g} rad")
     d = np.asarray(v.allocation_pinv)[:, 3:] @ e
@@ -707,13 +698,13 @@ def fit_idle_thrust(
     """
     from scipy.optimize import brentq, minimize_scalar
 
-    phi_t = float(_finite("target_roll_deg", target_roll_deg))
-    f_t = float(_finite("target_push", target_push))
+    phi_t = float(finite("target_roll_deg", target_roll_deg))
+    f_t = float(finite("target_push", target_push))
     if not phi_t > 0.0:
         raise ValueError(f"target_roll_deg must be > 0 deg; got {phi_t}")
     if not f_t > 0.0:
         raise ValueError(f"target_push must be > 0 N; got {f_t}")
-    lo, hi = (float(b) for b in _finite("bounds", bounds))
+    lo, hi = (float(b) for b in finite("bounds", bounds))
     if not 0.0 <= lo < hi:
         raise ValueError(f"bounds must satisfy 0 <= low < high (N); got {bounds!r}")
 
@@ -772,8 +763,8 @@ def limits_table(alphas_deg, idle_thrusts, **overrides) -> dict[str, np.ndarray]
         largest rotor).  Pairs for which the vehicle cannot hover level (or
         cannot be built, λ_min ≥ λ_max) are NaN / ``None``.
     """
-    a = _finite("alphas_deg", alphas_deg)
-    t = _finite("idle_thrusts", idle_thrusts)
+    a = finite("alphas_deg", alphas_deg)
+    t = finite("idle_thrusts", idle_thrusts)
     if a.ndim != 1 or a.size == 0:
         raise ValueError(f"alphas_deg must be a non-empty 1-D array (deg); got shape {a.shape}")
     if t.ndim != 1 or t.size == 0:

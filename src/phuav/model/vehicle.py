@@ -27,6 +27,8 @@ from phuav._jit import core, gufunc
 from phuav.lie import se3
 from phuav.model.betax import BETAX, IDLE_THRUST
 from phuav.model.betax import EE_LENGTH as EE_LENGTH  # re-exported (drawings)
+from phuav.model.checks import finite, positive, require_positive_definite, require_symmetric
+from phuav.model.checks import nonneg as _nonneg  # noqa: F401 (model.sensing, .environment use it)
 
 __all__ = [
     "Rotor",
@@ -39,28 +41,6 @@ __all__ = [
     "allocation_rows",
     "per_vehicle",
 ]
-
-
-def _finite(name: str, value) -> np.ndarray:
-    a = np.asarray(value, dtype=np.float64)
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains NaN or Inf: {value!r}")
-    return a
-
-
-def _nonneg(name: str, value, unit: str) -> float:
-    """A finite number >= 0, or a ValueError naming the parameter and its unit."""
-    v = float(value)
-    if not np.isfinite(v) or v < 0:
-        raise ValueError(f"{name} must be a finite number >= 0 ({unit}); got {v}")
-    return v
-
-
-def _positive(name: str, value: float, unit: str) -> float:
-    v = float(_finite(name, value))
-    if not v > 0.0:
-        raise ValueError(f"{name} must be > 0 {unit}; got {v}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -89,8 +69,8 @@ class Rotor:
     tau_m: float = BETAX["tau_m"]
 
     def __post_init__(self):
-        pos = _finite("rotor position", self.position)
-        ax = _finite("rotor axis", self.axis)
+        pos = finite("rotor position", self.position)
+        ax = finite("rotor axis", self.axis)
         if pos.shape != (3,) or ax.shape != (3,):
             raise ValueError("rotor position and axis must each have 3 components")
         n = np.linalg.norm(ax)
@@ -100,10 +80,10 @@ class Rotor:
         object.__setattr__(self, "axis", tuple((ax / n).tolist()))
         if self.spin not in (-1, 1):
             raise ValueError(f"rotor spin must be +1 or -1; got {self.spin}")
-        _finite("drag_ratio", self.drag_ratio)
-        _positive("k_f", self.k_f, "N/(rad/s)^2")
-        _positive("omega_max", self.omega_max, "rad/s")
-        tmin = float(_finite("thrust_min", self.thrust_min))
+        finite("drag_ratio", self.drag_ratio)
+        positive("k_f", self.k_f, "N/(rad/s)^2")
+        positive("omega_max", self.omega_max, "rad/s")
+        tmin = float(finite("thrust_min", self.thrust_min))
         if tmin < 0.0:
             raise ValueError(f"thrust_min must be >= 0 N (rotors are unidirectional); got {tmin}")
         if tmin >= self.thrust_max:
@@ -285,18 +265,12 @@ class Multirotor:
         if len(rotors) == 0 or not all(isinstance(r, Rotor) for r in rotors):
             raise TypeError("rotors must be a non-empty sequence of phuav.Rotor")
         object.__setattr__(self, "rotors", rotors)
-        object.__setattr__(self, "mass", _positive("mass", self.mass, "kg"))
-        J = np.array(_finite("J", self.J), dtype=np.float64)  # own copy: frozen below
+        object.__setattr__(self, "mass", positive("mass", self.mass, "kg"))
+        J = np.array(finite("J", self.J), dtype=np.float64)  # own copy: frozen below
         if J.shape != (3, 3):
             raise ValueError(f"J must be a 3x3 inertia matrix (kg m^2); got shape {J.shape}")
-        if np.max(np.abs(J - J.T)) > 1e-12 * max(1.0, np.max(np.abs(J))):
-            raise ValueError("J must be symmetric")
-        ev, evec = np.linalg.eigh(J)
-        if ev[0] <= 0.0:
-            raise ValueError(
-                f"J must be positive definite; its eigenvalue {ev[0]:.4g} along axis "
-                f"{np.round(evec[:, 0], 3).tolist()} is not"
-            )
+        require_symmetric("J", J)
+        require_positive_definite("J", J)
         J.setflags(write=False)
         object.__setattr__(self, "J", J)
         H = se3.check_pose(self.H_B_E, "H_B_E").copy()
@@ -427,7 +401,7 @@ class Hexarotor(Multirotor):
         Ψ_B); the paper's model has c = 0.
         """
         a = math.radians(alpha_deg)
-        c = _finite("com_offset", com_offset)
+        c = finite("com_offset", com_offset)
         if c.shape != (3,):
             raise ValueError(f"com_offset must be 3 numbers (m); got {com_offset!r}")
         rotors = []
