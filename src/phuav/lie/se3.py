@@ -91,11 +91,14 @@ def _so3_coeffs(th):
     return A, B, C
 
 
-@core
-def _so3_exp_into(w, R):
-    """Rodrigues: R = I + A ω̃ + B ω̃², ω̃² = ωωᵀ − θ² I."""
-    th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    A, B, _ = _so3_coeffs(th)
+@inline_core
+def _rodrigues_into(w, th, A, B, R):
+    """Rodrigues' formula R = I + A ω̃ + B ω̃², ω̃² = ωωᵀ − θ² I, into ``R[:3, :3]``.
+
+    ``th`` = |ω| and ``A``, ``B`` from :func:`_so3_coeffs`; ``R`` is a 3x3
+    rotation or a 4x4 pose, whose other entries are left alone.  The one
+    implementation, inlined into :func:`_so3_exp_into` and :func:`_se3_exp_into`.
+    """
     t2 = th * th
     for i in range(3):
         for j in range(3):
@@ -107,6 +110,14 @@ def _so3_exp_into(w, R):
     R[1, 2] -= A * w[0]
     R[2, 0] -= A * w[1]
     R[2, 1] += A * w[0]
+
+
+@core
+def _so3_exp_into(w, R):
+    """exp(ω̃) by Rodrigues' formula (:func:`_rodrigues_into`)."""
+    th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    A, B, _ = _so3_coeffs(th)
+    _rodrigues_into(w, th, A, B, R)
 
 
 @core
@@ -169,17 +180,7 @@ def _se3_exp_into(T, H):
     v = T[3:]
     th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     A, B, C = _so3_coeffs(th)
-    t2 = th * th
-    for i in range(3):
-        for j in range(3):
-            H[i, j] = B * w[i] * w[j]
-        H[i, i] += 1.0 - B * t2
-    H[0, 1] -= A * w[2]
-    H[0, 2] += A * w[1]
-    H[1, 0] += A * w[2]
-    H[1, 2] -= A * w[0]
-    H[2, 0] -= A * w[1]
-    H[2, 1] += A * w[0]
+    _rodrigues_into(w, th, A, B, H)  # R = exp(ω̃)
     # V v = v + B ω×v + C ω×(ω×v)
     wxv0 = w[1] * v[2] - w[2] * v[1]
     wxv1 = w[2] * v[0] - w[0] * v[2]
