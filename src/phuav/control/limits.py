@@ -1,120 +1,26 @@
 """Static actuator limits of a fully-actuated multirotor (Sections III and VII of [R19]).
 
-A rotor can only push, between an idle thrust ``λ_min`` (an armed motor at
-PWM_MIN never stops) and ``λ_max = k_f ω_max²``.  With the allocation of
-Section III-A, ``λ = M⁻¹ W`` (``M⁺`` for more than six rotors), a body wrench
-``W = (τ, f)`` (N·m, N; torque first, MODEL.md §1) is *statically feasible*
-when every ``λ_k`` lies in ``[λ_min,k, λ_max,k]``.  This module turns that box
-into the numbers of the paper's Section VII:
+A rotor can only push, between an idle thrust ``λ_min`` and ``λ_max = k_f
+ω_max²``; a body wrench ``W = (τ, f)`` is *statically feasible* when every
+allocated thrust ``λ = M⁻¹ W`` lies in that box.  This module turns the box
+into the numbers of the paper's Section VII: thrusts to hover and push
+(:func:`hover_thrusts`), the largest hover roll/pitch (:func:`max_hover_roll`,
+:func:`max_hover_pitch`) and push/body force (:func:`max_push_force`,
+:func:`max_hover_force`), the feasible wrench set and margins to it, the fit of
+the idle thrust (:func:`fit_idle_thrust`), the trade-off with the cant angle α*
+(:func:`limits_table`, :func:`plot_limits`) and the CLI report
+(:func:`format_report`).
 
-* :func:`hover_thrusts` — thrusts to hover at a roll/pitch while pushing along
-  body +x at the end-effector tip (experiment 1, the wall push);
-* :func:`max_hover_roll`, :func:`max_hover_pitch` — the largest static hover
-  angle (experiment 2, the tilted hover), found by a grid scan and ``brentq``
-  on the feasibility margin;
-* :func:`max_push_force`, :func:`max_hover_force` — the largest push / body
-  force on top of hover (closed form: λ is affine in the force);
-* :func:`feasible_wrench_vertices`, :func:`wrench_margin`, :func:`thrust_margin`
-  — the feasible wrench set (the zonotope ``M [λ_min, λ_max]ⁿ``) and a signed
-  distance to it;
-* :func:`fit_idle_thrust` — how :data:`DEFAULT_IDLE_THRUST` was chosen;
-* :func:`limits_table`, :func:`plot_limits`, :func:`force_set_metrics` — the
-  trade-off with the cant angle α* (Section III-B);
-* :func:`format_report` — a text summary for the CLI.
+docs/limits.md is the reasoning behind the numbers: why the binding rotors come
+in pairs (rotors k and k+3 of the betaX), how :data:`DEFAULT_IDLE_THRUST` =
+0.3496 N was chosen from the paper's 25° roll and ≈ 10 N push, and what α* =
+47° trades.
 
-Conventions: inertial z up, ``g = 9.81 m/s²`` (:data:`GRAVITY`); attitudes
-are ZYX Euler angles ``R = Rz(yaw) Ry(pitch) Rx(roll)`` in rad (yaw does not
-matter for hover); rotors are numbered 1…n as in the paper; thrusts in N.
+Conventions: inertial z up, ``g`` = :data:`GRAVITY`; attitudes are ZYX Euler
+angles ``R = Rz(yaw) Ry(pitch) Rx(roll)`` in rad (yaw does not matter for
+hover); rotors are numbered 1…n as in the paper; thrusts in N.
 
-Symmetry of the paper's hexarotor (why the binding rotors come in pairs)
-------------------------------------------------------------------------
-Rotors k and k+3 of :meth:`~phuav.vehicle.Hexarotor.betax` sit at opposite
-positions with *parallel* thrust axes and opposite spins, so their columns of
-M have the same force part and opposite torque parts.  Any wrench with zero
-torque — static hover at any attitude, and the wall push, whose reaction acts
-on the body x axis and has no moment about the CoM — is therefore allocated
-with ``λ_k = λ_{k+3}``: in this rigid static model rotors reach a limit in
-pairs.  At positive roll rotors **1 and 4** reach their lower limit together
-(the paper reports rotor 4); in the push rotors **2 and 5** do (the paper
-reports rotor 2); at negative roll rotors 2, 3, 5 and 6 do.  The paper's
-rotors are members of the model's binding pairs, but the model cannot tell
-which member of a pair goes first: on the real vehicle a CoM offset (the
-end-effector rod moves the CoM forward, towards rotors 1, 2 and 6), rotor-to-
-rotor differences, wall friction or the transient decide.  (A forward CoM
-offset alone would make rotor 4 go before rotor 1 at positive roll, as in the
-paper, but rotor 5 before rotor 2 in the push, unlike the paper; so it does not
-explain both.)  Results here list every rotor at a limit
-(:attr:`Limit.binding`).
-
-How DEFAULT_IDLE_THRUST was chosen
-----------------------------------
-The paper does not give the idle thrust.  It reports (Section VII) that the
-vehicle hovers at its "maximum allowed" roll, 25°, with rotor 4 at its lower
-limit, and pushes a wall with its "maximum allowed" normal force, ≈ 10 N, with
-rotor 2 at its lower limit.  With the betaX parameters (MODEL.md §2: m = 1.73
-kg, α* = 47°, λ_max = 17.19 N) both limits are lower-limit limits and both
-fall as the idle thrust ``λ_min`` rises (:func:`fit_idle_thrust`):
-
-==========================  ===========  ============  ==============
-λ_min                        max roll     max push      remark
-==========================  ===========  ============  ==============
-0 N (ideal rotors)           28.20°       10.51 N       upper bounds
-0.2003 N                     26.89°       10.00 N       push exact
-0.3496 N (chosen)            25.92°        9.62 N       least squares
-0.4899 N                     25.00°        9.27 N       roll exact
-==========================  ===========  ============  ==============
-
-The two numbers cannot both be matched by one idle thrust: matching the roll
-exactly leaves the push 7.3 % low, matching the push leaves the roll 7.6 %
-high.  The default minimises the sum of the squared relative errors,
-``((φ_max − 25°)/25°)² + ((f_max − 10 N)/10 N)²``, giving
-``λ_min = 0.3496 N`` (idle speed ``√(λ_min/k_f)`` = 131 rad/s, 14 % of
-ω_max), max roll 25.92° (+3.7 %, rotors 1 and 4 at the lower limit) and max
-push 9.62 N (−3.8 %, rotors 2 and 5 at the lower limit).  Even ideal rotors
-(λ_min = 0) give only 28.2° and 10.5 N, so the paper's limits are consistent
-with a small idle thrust.
-
-Documented doubt: "maximum allowed" may mean a limit the experimenters set
-rather than the physical one — e.g. a safety margin on the PWM (a lower PWM
-bound above the motor's idle), or a roll/force they chose not to exceed — and
-the "≈ 10 N" is read off a force plot.  ``λ_min`` here is therefore a lumped
-parameter (idle thrust plus any such margin) that reproduces the paper's two
-limits to about 4 %, not a measured idle thrust.  The upper limit never binds
-in these experiments (largest thrust ≈ 8 N of 17.19 N).
-
-The cant angle α* (Section III-B)
----------------------------------
-The paper chose α* = 47° following its reference [7], to "maximize the
-aerodynamic wrench that can be generated by the propellers" (and with it the
-hover angle and the interaction wrench).  With this module's metrics
-(:func:`limits_table`, :func:`force_set_metrics`, betaX parameters):
-
-* max hover roll and max push rise monotonically with α* over 20°–70°
-  (default λ_min: 14.4° / 5.1 N at 30°, 25.9° / 9.6 N at 47°, 44.8° / 19.9 N
-  at 65°): tilting more always buys lateral authority, at the price of hover
-  efficiency (each rotor carries ``m g / (6 cos α*)``, 47 % more total thrust
-  than ``m g`` at 47°) and vertical reserve;
-* the volume of the 6-D wrench zonotope, ``|det M| Π(λ_max − λ_min)``, peaks
-  at α* ≈ 43.9° (45° with γ = 0), close to but not at 47°;
-* the volume of the zero-torque force set peaks at α* ≈ 54.7°
-  (= arccos(1/√3), where the three rotor-axis directions are orthogonal);
-* the radius of the largest force ball about the hover force that stays
-  feasible with zero torque keeps growing up to α* ≈ 71°.
-
-So none of these metrics has its optimum at 47°; 47° is a compromise from
-[7]'s optimisation, whose objective and parameters are not reproduced here.
-At 47° with the default idle thrust, the largest extra pure body force on top
-of level hover (:func:`body_force_limits`) is 9.62 N along ±x (rotors 2, 5 /
-3, 6 at the lower limit), 8.33 N along +y (rotors 1, 4) and 16.67 N along −y
-(rotors 2, 3, 5, 6), 53.37 N up (all rotors at the upper limit) and 15.54 N
-down (all at the lower limit).  The ±y asymmetry is why the vehicle hovers
-at +25.9° roll but at −43.5°.
-
-Reference
----------
-[R19] R. Rashad, F. Califano, S. Stramigioli, "Port-Hamiltonian
-Passivity-Based Control on SE(3) of a Fully Actuated UAV for Aerial Physical
-Interaction Near-Hovering", IEEE RA-L 4(4):4378–4385, 2019.
+[R19] R. Rashad, F. Califano, S. Stramigioli, IEEE RA-L 4(4):4378–4385, 2019.
 """
 
 from __future__ import annotations
@@ -158,7 +64,7 @@ DEFAULT_IDLE_THRUST = IDLE_THRUST
 """Default idle thrust λ_min (N) of :meth:`Hexarotor.betax` (its home: ``phuav.model.betax``).
 
 Chosen by :func:`fit_idle_thrust` (least squares on the relative errors of the
-paper's max hover roll 25° and max push 10 N); see the module docstring.  A
+paper's max hover roll 25° and max push 10 N); see docs/limits.md.  A
 literal (in :mod:`phuav.model.betax`) so that importing this module stays
 cheap; a test checks it equals ``fit_idle_thrust().thrust_min`` to 1e-3 N.
 """
@@ -189,7 +95,7 @@ class Limit:
     binding : tuple of (int, str)
         Every rotor at a thrust limit there, as ``(rotor, "lower" | "upper")``
         with 1-based rotor numbers.  More than one entry means a tie (for the
-        symmetric hexarotor, rotors k and k+3 bind together; module docstring).
+        symmetric hexarotor, rotors k and k+3 bind together; docs/limits.md).
     thrusts : ndarray, shape (n,)
         The rotor thrusts λ (N) at the limit.
     """
@@ -544,7 +450,7 @@ def max_push_force(vehicle, roll=0.0, pitch=0.0, *, tol: float = BIND_TOL) -> Li
 
     Section VII, experiment 1 (the wall push): the paper reaches ≈ 10 N with
     rotor 2 at its lower limit; for the symmetric model rotors 2 and 5 bind
-    together (module docstring).  Since the thrusts :func:`hover_thrusts` are
+    together (docs/limits.md).  Since the thrusts :func:`hover_thrusts` are
     affine in the push, ``λ(p) = λ(0) + p ∂λ/∂p``, the limit is found exactly as
     the smallest ratio over the rotors (no iteration).
 
