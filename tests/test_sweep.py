@@ -235,6 +235,25 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_table(tmp_path, sig):
     pd.testing.assert_frame_equal(stable(df), stable(ref))  # and the outcomes too
 
 
+# ------------------------------------------------------------------ the package
+def test_every_public_name_is_importable_from_the_package():
+    import phuav.app.sweep as sw
+
+    for name in sw.__all__:
+        assert getattr(sw, name) is not None, name
+    assert sw.PAUSE_ENV == PAUSE_ENV == "PHUAV_SWEEP_PAUSE_AFTER_PARTS"
+
+
+def test_converged_uses_the_tolerances_of_the_run_statistics():
+    import phuav.app.sweep as sw
+    from phuav.app.sweep.cli import _EPILOG
+    from phuav.sim.results import ATT_TOL_DEG, POS_TOL
+
+    assert sw.CONVERGED_POSITION_M is POS_TOL and sw.CONVERGED_ATTITUDE_DEG is ATT_TOL_DEG
+    # the help text says the same numbers
+    assert f"within {POS_TOL * 100:g} cm and {ATT_TOL_DEG:g} deg of its set-point" in _EPILOG
+
+
 # ------------------------------------------------------------------ bad input
 def test_unknown_field_is_named_with_a_suggestion_before_anything_runs(tmp_path):
     with pytest.raises(ValueError, match=r"vehicle\.mas.*did you mean 'vehicle\.mass'"):
