@@ -19,7 +19,7 @@ __all__ = ["main"]
 
 def _parser(sweep: bool = True) -> argparse.ArgumentParser:
     """The command-line parser; ``sweep=False`` leaves out the arguments of
-    ``phuav sweep`` (and the import of :mod:`phuav.sweep`) when they cannot be
+    ``phuav sweep`` (and the import of :mod:`phuav.app.sweep`) when they cannot be
     needed."""
     p = argparse.ArgumentParser(
         prog="phuav",

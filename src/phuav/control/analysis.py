@@ -1,6 +1,6 @@
 """Closed-loop analysis of the EB-PBC controller (Section VI of [R19]).
 
-Frames and symbols are those of MODEL.md §1 and :mod:`phuav.controller`: the
+Frames and symbols are those of MODEL.md §1 and :mod:`phuav.control.ebpbc`: the
 error pose is ``H^D_CS = (H^I_D)⁻¹ H^I_B H^B_CS`` with ``R := R^D_CS``,
 ``ξ := ξ^D_CS``; twists are (ω, v) and wrenches (τ, f), angular part first.
 
@@ -79,7 +79,7 @@ class Equilibrium:
 
 def _check_ctrl(ctrl) -> EBPBC:
     if not isinstance(ctrl, EBPBC):
-        raise TypeError(f"ctrl must be a phuav.controller.EBPBC; got {type(ctrl).__name__}")
+        raise TypeError(f"ctrl must be a phuav.control.ebpbc.EBPBC; got {type(ctrl).__name__}")
     return ctrl
 
 
@@ -128,7 +128,7 @@ def equilibria(ctrl) -> list[Equilibrium]:
 
     Returned in the order ``R*_4 = I`` (the stable one, K* = K_s of (53)), then
     ``R*_i = exp(π ẽ_oi)`` for i = 1, 2, 3, the principal axes e_oi of K_o from
-    :func:`phuav.controller.principal_axes` (ascending principal stiffness).
+    :func:`phuav.control.ebpbc.principal_axes` (ascending principal stiffness).
 
     If Assumption 1 fails (repeated principal co-stiffnesses, e.g. the paper's
     K_o = diag(0.8, 0.8, 0.5)) the four points are still returned, but a

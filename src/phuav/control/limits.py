@@ -172,7 +172,7 @@ class IdleThrustFit:
 def _check_vehicle(vehicle) -> Multirotor:
     if not isinstance(vehicle, Multirotor):
         raise TypeError(
-            f"vehicle must be a phuav.vehicle.Multirotor (e.g. Hexarotor.betax()); "
+            f"vehicle must be a phuav.model.vehicle.Multirotor (e.g. Hexarotor.betax()); "
             f"got {type(vehicle).__name__}"
         )
     return vehicle
@@ -240,7 +240,7 @@ def hover_thrusts(vehicle, roll=0.0, pitch=0.0, push=0.0) -> np.ndarray:
     --------
     Level hover of the paper's vehicle: every rotor carries m g / (6 cos 47°).
 
-    >>> from phuav.vehicle import Hexarotor
+    >>> from phuav.model.vehicle import Hexarotor
     >>> hover_thrusts(Hexarotor.betax()).round(3)
     array([4.147, 4.147, 4.147, 4.147, 4.147, 4.147])
     """
