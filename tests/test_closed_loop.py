@@ -85,13 +85,13 @@ def test_realistic_energy_balance_closes_with_saturation_noise_and_latency():
     s = res.series
     assert res.ok
     assert np.any(s["sat_lo"][:, 0])  # the rotors did saturate
-    assert abs(s["acc"][-1, 0, K.ACC_MISM]) > 1e-3  # and ΔW did work
+    assert abs(s["acc"][-1, 0, K.A.E_mismatch]) > 1e-3  # and ΔW did work
     # the clipping's own share ∫ Tᵀ ΔW_c is reported apart (Remark 3); it is zero
     # (to round-off of M M⁻¹ W − W) in a run that never saturates
-    assert abs(s["acc"][-1, 0, K.ACC_SAT]) > 1e-4
+    assert abs(s["acc"][-1, 0, K.A.E_saturation]) > 1e-4
     calm = Simulator(veh, ctrl).run(2.0, H0=se3.make_pose(xi=[0.05, 0.0, 0.0]))
     assert not calm.series["sat_lo"].any()
-    assert abs(calm.series["acc"][-1, 0, K.ACC_SAT]) < 1e-12
+    assert abs(calm.series["acc"][-1, 0, K.A.E_saturation]) < 1e-12
     # Each noisy command excites a motor transient (τ_m = 18 ms); RK4's error on
     # it is (h/τ_m)⁴-small but adds up: ~1e-5 J over 15 s at h = 1 ms, 2e-6 of
     # H_cl(0).  That it is truncation error shows in its h⁴ scaling.
@@ -215,10 +215,10 @@ def test_contact_is_passive(ideal):
     res = pushing(ideal)
     acc = res.series["acc"][:, 0]
     assert res.series["contact"][:, 0, 0].max() > 3.0  # it really pushed
-    assert np.min(acc[:, K.ACC_CWORK]) > -1e-9
-    assert np.min(np.diff(acc[:, K.ACC_CDISS])) > -1e-12
+    assert np.min(acc[:, K.A.E_wall_work]) > -1e-9
+    assert np.min(np.diff(acc[:, K.A.E_contact])) > -1e-12
     np.testing.assert_allclose(
-        acc[:, K.ACC_CWORK], res.series["V_wall"][:, 0] + acc[:, K.ACC_CDISS], atol=1e-6
+        acc[:, K.A.E_wall_work], res.series["V_wall"][:, 0] + acc[:, K.A.E_contact], atol=1e-6
     )
 
 
@@ -228,10 +228,10 @@ def test_contact_stability_inequality_54():
     res = pushing(True)
     s = res.series
     H_cl = s["H_cl"][:, 0]
-    into_wall = s["acc"][:, 0, K.ACC_CWORK]
+    into_wall = s["acc"][:, 0, K.A.E_wall_work]
     lhs = H_cl - H_cl[0]
     assert np.all(lhs <= -into_wall + 1e-9)
-    np.testing.assert_allclose(lhs + into_wall, -s["acc"][:, 0, K.ACC_DAMP], atol=1e-8)
+    np.testing.assert_allclose(lhs + into_wall, -s["acc"][:, 0, K.A.E_damp], atol=1e-8)
     # the steady contact force is the spring's: K_t (x_d − x_wall) less the wall's give
     f = s["contact"][-1, 0, 0]
     assert f == pytest.approx(12.0 * 0.4, rel=0.02)
@@ -252,7 +252,7 @@ def test_energy_balance_with_contact_wind_and_noise():
     ).run(10.0, H0=se3.make_pose(xi=[0.4, 0, 0]))
     s = res.series
     assert res.ok
-    assert abs(s["acc"][-1, 0, K.ACC_WIND]) > 1e-3
+    assert abs(s["acc"][-1, 0, K.A.E_wind]) > 1e-3
     assert np.max(np.abs(s["balance"][:, 0])) < 1e-6
     assert np.max(np.abs(s["balance_phys"][:, 0])) < 1e-6
 

@@ -41,49 +41,6 @@ _MIME = {".png": "image/png", ".gif": "image/gif"}
 # larger images (a long animation) are named but not embedded: the page stays light
 MAX_EMBED_BYTES = 16 * 2**20
 
-# legend of log.csv: (regular expression of the column names, meaning); first match wins
-_COLUMNS = [
-    (r"t", "time [s]"),
-    (r"[xyz]", "position of the centre of mass Ψ_B in the inertial frame Ψ_I [m]"),
-    (r"roll|pitch|yaw", "attitude of Ψ_B, roll-pitch-yaw angles [deg]"),
-    (r"v[xyz]", "linear velocity of the centre of mass in Ψ_I [m/s]"),
-    (r"w[xyz]", "angular velocity in the body frame Ψ_B [rad/s]"),
-    (r"[xyz]_cs", "position of the centre of stiffness Ψ_CS (the tip in interaction) [m]"),
-    (r"[xyz]_d", "desired position (set-point) of the centre of stiffness Ψ_CS [m]"),
-    (r"(roll|pitch|yaw)_d", "desired attitude (set-point) [deg]"),
-    (r"lambda_\d+", "actual thrust of rotor k, after the motor lag [N]"),
-    (r"lambda_cmd_\d+", "commanded thrust of rotor k [N]"),
-    (r"pwm_\d+", "commanded PWM of rotor k [%]"),
-    (r"sat_low_\d+", "1 while rotor k is held at its lower (idle) thrust limit"),
-    (r"W_des_\w+", "desired wrench of the controller in Ψ_B (torque [N m], force [N])"),
-    (r"W_act_\w+", "wrench the rotors actually produce in Ψ_B (torque [N m], force [N])"),
-    (r"dW_c_\w+", "ΔW_c = achieved − desired wrench, the actuation mismatch (Remark 3)"),
-    (r"force_normal", "true normal contact force of the wall on the tip [N]"),
-    (r"force_measured", "normal force read by the wall's force/torque sensor [N]"),
-    (
-        r"sensor_[tf][xyz]",
-        "the wall sensor's 6-axis reading: wrench of the tip on the wall at the wall's point, "
-        "Ψ_I axes (torque [N m], force [N]), with its noise, bias and filter",
-    ),
-    (r"energy", "closed-loop energy H_cl = kinetic energy + controller potential H_p [J]"),
-    (r"H_p", "potential energy of the controller's spring H_p [J]"),
-    (r"E_kin", "kinetic energy of the vehicle [J]"),
-    (r"V_wall", "elastic energy stored in the wall [J]"),
-    (r"E_damp", "energy dissipated by the controller's damping, ∫ Tᵀ K_d T dt [J]"),
-    (
-        r"E_mismatch",
-        "∫ Tᵀ (W_act − W_cl) dt: work of the difference between the rotors' wrench and the "
-        "continuous law at the true state (ΔW_c from saturation, hold, motor lag, sensing) [J]",
-    ),
-    (r"E_saturation", "∫ Tᵀ ΔW_c dt: the part of E_mismatch due to the allocation's clipping [J]"),
-    (r"E_contact", "energy dissipated by the contact (damping and friction) [J]"),
-    (r"E_wind", "work done by the wind [J]"),
-    (r"E_ext", "work done by other external wrenches [J]"),
-    (r"E_ref", "work done by moving the set-point [J]"),
-    (r"balance", "closed-loop energy-balance residual (zero up to integration error) [J]"),
-    (r"balance_phys", "physical energy-balance residual (kinetic + gravity, actuators) [J]"),
-]
-
 # labels of the summary's known keys; other keys are spelt out from their names
 _SUMMARY_LABELS = {
     "settling_time_s": ("settling time", "s"),
@@ -355,9 +312,14 @@ def _column_rows(columns):
     """Group the columns by meaning: one row per pattern, naming the columns present."""
     groups: dict[str, list[str]] = {}
     order = []
+    from phuav.sim.results import describe_column  # the columns' one declaration
+
     for col in columns:
-        meaning = next(
-            (m for pat, m in _COLUMNS if re.fullmatch(pat, col)), "(no description available)"
+        d = describe_column(col)
+        meaning = (
+            "(no description available)"
+            if d is None
+            else (d[0] + (f" [{d[1]}]" if d[1] and d[1] != "flag" else ""))
         )
         if meaning not in groups:
             groups[meaning] = []

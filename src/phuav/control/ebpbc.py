@@ -18,7 +18,8 @@ with co-stiffness ``G = ½ tr(K) I − K`` (34).  The closed-loop energy is
 ``dH_cl/dt = −Tᵀ K_d T + Tᵀ W^B_int`` (51), (54).
 
 The law is one numba core, :func:`_ebpbc_wrench_into`, used by the batched
-:meth:`EBPBC.wrench` and by the simulator's kernel when actuation is ideal.
+:meth:`EBPBC.wrench` and, through :meth:`EBPBC.compiled`, by the simulator's
+compiled loop like any other controller (:mod:`phuav.control.interface`).
 """
 
 from __future__ import annotations
@@ -29,15 +30,27 @@ import warnings
 import numpy as np
 
 from phuav._jit import core, gufunc, inline_core, local
+from phuav._layout import Layout
+from phuav.control.interface import ControllerSpec, compile_controller, input_arrays
 from phuav.lie import se3
-from phuav.lie.se3 import _AdT_apply, _inv_into, _mul4_into
+from phuav.lie.se3 import _AdT_apply, _cross_into, _inv_into, _mul4_into
 
 __all__ = ["EBPBC", "costiffness", "stiffness", "principal_axes", "AssumptionWarning"]
 
-# Layout of the controller's parameter vector, shared with the kernel.
-C_M, C_G = 0, 1
-C_KT, C_GT, C_GO, C_KD, C_HCS = 2, 11, 20, 29, 65
-C_SIZE = 81
+#: The EB-PBC's packed parameters ``p`` (row-major matrices).
+PARAMS = Layout(
+    "ebpbc",
+    [
+        ("m", 1, "kg", "mass m̂ used for gravity compensation (39)"),
+        ("g", 1, "m/s^2", "gravitational acceleration"),
+        ("K_t", 9, "N/m", "translational stiffness (33)"),
+        ("G_t", 9, "N/m", "its co-stiffness (34)"),
+        ("G_o", 9, "N m/rad", "orientational co-stiffness (34)"),
+        ("K_d", 36, "N m s/rad, N s/m", "damping injection (40)"),
+        ("H_B_CS", 16, "m", "centre of stiffness Ψ_CS in Ψ_B"),
+    ],
+)
+C = PARAMS.idx
 
 
 class AssumptionWarning(UserWarning):
@@ -84,7 +97,7 @@ def _error_pose(c, H_IB, H_ID, H_DCS):
     H_BCS = local((4, 4))
     _inv_into(H_ID, Hdi)
     _mul4_into(Hdi, H_IB, tmp)
-    _unpack_into(c, C_HCS, H_BCS)
+    _unpack_into(c, C.H_B_CS, H_BCS)
     _mul4_into(tmp, H_BCS, H_DCS)
 
 
@@ -94,9 +107,9 @@ def _spring_wrench_cs(c, R, xi, W):
     Kt = local((3, 3))
     G = local((3, 3))
     A = local((3, 3))
-    _unpack_into(c, C_KT, Kt)
+    _unpack_into(c, C.K_t, Kt)
     # τ_o = −2 vee sk(G_o R) (42)
-    _unpack_into(c, C_GO, G)
+    _unpack_into(c, C.G_o, G)
     _mm3_into(G, R, A)
     t0 = -(A[2, 1] - A[1, 2])
     t1 = -(A[0, 2] - A[2, 0])
@@ -110,7 +123,7 @@ def _spring_wrench_cs(c, R, xi, W):
         for j in range(3):
             Y2[i, j] = y[i] * y[j]
         Y2[i, i] -= yy
-    _unpack_into(c, C_GT, G)
+    _unpack_into(c, C.G_t, G)
     _mm3_into(G, Y2, A)
     W[0] = t0 - 0.5 * (A[2, 1] - A[1, 2])
     W[1] = t1 - 0.5 * (A[0, 2] - A[2, 0])
@@ -136,7 +149,7 @@ def _ebpbc_wrench_into(c, H_IB, T, H_ID, out):
     Wcs = local(6)
     _spring_wrench_cs(c, R, xi, Wcs)
     # gravity compensation (39), (47): f_grv = −m Rᵀ R^D_I g ẑ; R^D_I ẑ = row 3 of R^I_D
-    mg = c[C_M] * c[C_G]
+    mg = c[C.m] * c[C.g]
     gD = local(3)
     gD[0] = H_ID[2, 0] * mg
     gD[1] = H_ID[2, 1] * mg
@@ -145,15 +158,13 @@ def _ebpbc_wrench_into(c, H_IB, T, H_ID, out):
     _mtv3_into(R, gD, fg)
     H_BCS = local((4, 4))
     H_CSB = local((4, 4))
-    _unpack_into(c, C_HCS, H_BCS)
+    _unpack_into(c, C.H_B_CS, H_BCS)
     _inv_into(H_BCS, H_CSB)
     # τ_grv = ξ^CS_B × f_grv, with f_grv = −fg
-    x0 = H_CSB[0, 3]
-    x1 = H_CSB[1, 3]
-    x2 = H_CSB[2, 3]
-    Wcs[0] += x1 * fg[2] - x2 * fg[1]
-    Wcs[1] += x2 * fg[0] - x0 * fg[2]
-    Wcs[2] += x0 * fg[1] - x1 * fg[0]
+    tg = local(3)
+    _cross_into(H_CSB[:3, 3], fg, tg)
+    for i in range(3):
+        Wcs[i] += tg[i]
     Wcs[3] += fg[0]
     Wcs[4] += fg[1]
     Wcs[5] += fg[2]
@@ -161,7 +172,7 @@ def _ebpbc_wrench_into(c, H_IB, T, H_ID, out):
     for i in range(6):
         s = 0.0
         for j in range(6):
-            s += c[C_KD + 6 * i + j] * T[j]
+            s += c[C.K_d + 6 * i + j] * T[j]
         out[i] -= s
 
 
@@ -173,7 +184,7 @@ def _ebpbc_potential(c, H_IB, H_ID):
     R = H_DCS[:3, :3]
     xi = H_DCS[:3, 3]
     Kt = local((3, 3))
-    _unpack_into(c, C_KT, Kt)
+    _unpack_into(c, C.K_t, Kt)
     Rtx = local(3)
     a = local(3)
     b = local(3)
@@ -184,7 +195,7 @@ def _ebpbc_potential(c, H_IB, H_ID):
     e += 0.25 * (Rtx[0] * b[0] + Rtx[1] * b[1] + Rtx[2] * b[2])
     for i in range(3):
         for j in range(3):
-            e -= c[C_GO + 3 * i + j] * (R[j, i] - (1.0 if i == j else 0.0))
+            e -= c[C.G_o + 3 * i + j] * (R[j, i] - (1.0 if i == j else 0.0))
     return e
 
 
@@ -194,8 +205,38 @@ def _damping_power(c, T):
     s = 0.0
     for i in range(6):
         for j in range(6):
-            s += T[i] * c[C_KD + 6 * i + j] * T[j]
+            s += T[i] * c[C.K_d + 6 * i + j] * T[j]
     return s
+
+
+# ---------------------------------------------- the controller interface
+def _law(inp, p, x, W):
+    """The EB-PBC wrench (36)–(40) at the input's pose, twist and set-point."""
+    H, T, HD = input_arrays(inp)
+    _ebpbc_wrench_into(p, H, T, HD, W)
+
+
+def _potential(inp, p, x):
+    """H_p (33): the spring's storage (the gravity term m̂ g z is the loop's)."""
+    H, T, HD = input_arrays(inp)
+    return _ebpbc_potential(p, H, HD)
+
+
+def _dissipation(inp, p, x):
+    """Tᵀ K_d T (51)."""
+    H, T, HD = input_arrays(inp)
+    return _damping_power(p, T)
+
+
+_FUNCTIONS = None
+
+
+def ebpbc_functions():
+    """The EB-PBC's compiled controller functions (compiled or loaded once)."""
+    global _FUNCTIONS
+    if _FUNCTIONS is None:
+        _FUNCTIONS = compile_controller(_law, potential=_potential, dissipation=_dissipation)
+    return _FUNCTIONS
 
 
 @gufunc(["void(f8[:], f8[:,:], f8[:], f8[:,:], f8[:])"], "(p),(n,n),(m),(n,n)->(m)")
@@ -206,6 +247,11 @@ def _g_wrench(c, H_IB, T, H_ID, out):
 @gufunc(["void(f8[:], f8[:,:], f8[:,:], f8[:])"], "(p),(n,n),(n,n)->()")
 def _g_potential(c, H_IB, H_ID, out):
     out[0] = _ebpbc_potential(c, H_IB, H_ID)
+
+
+@gufunc(["void(f8[:], f8[:], f8[:])"], "(p),(m)->()")
+def _g_dissipation(c, T, out):
+    out[0] = _damping_power(c, T)
 
 
 # --------------------------------------------------------------- helpers
@@ -301,14 +347,11 @@ class EBPBC:
         self.G_t = costiffness(self.K_t)
         self.G_o = costiffness(self.K_o)
         self._check_assumption_1()
-        c = np.zeros(C_SIZE)
-        c[C_M] = self.mass
-        c[C_G] = self.g
-        c[C_KT : C_KT + 9] = self.K_t.ravel()
-        c[C_GT : C_GT + 9] = self.G_t.ravel()
-        c[C_GO : C_GO + 9] = self.G_o.ravel()
-        c[C_KD : C_KD + 36] = self.K_d.ravel()
-        c[C_HCS : C_HCS + 16] = self.H_B_CS.ravel()
+        c = np.zeros(PARAMS.size)
+        for name, value in (("m", self.mass), ("g", self.g), ("K_t", self.K_t),
+                            ("G_t", self.G_t), ("G_o", self.G_o), ("K_d", self.K_d),
+                            ("H_B_CS", self.H_B_CS)):  # fmt: skip
+            c[PARAMS.slice(name)] = np.ravel(value)
         c.setflags(write=False)
         self._c = c
 
@@ -351,8 +394,17 @@ class EBPBC:
 
     def dissipation(self, T_B) -> np.ndarray:
         """Damping power Tᵀ K_d T (51), batched (...)."""
-        T = _twist(T_B)
-        return np.einsum("...i,ij,...j->...", T, self.K_d, T)
+        return _g_dissipation(self._c, _twist(T_B))
+
+    def compiled(self) -> ControllerSpec:
+        """This controller for the simulator's compiled loop (:mod:`phuav.control.interface`)."""
+        return ControllerSpec(
+            ebpbc_functions(),
+            self._c,
+            gravity_mass=self.mass,
+            H_B_CS=self.H_B_CS,
+            name="EB-PBC",
+        )
 
     def with_center_of_stiffness(self, H_B_CS) -> EBPBC:
         """The same gains with another centre of stiffness."""

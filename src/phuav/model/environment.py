@@ -1,8 +1,9 @@
 """Environments: a compliant wall touched by the end-effector, and wind.
 
-The physics of both lives in the compiled kernel (``_kernel.contact_force``),
-evaluated at every integrator stage; this module holds their parameters, the
-seeded gust generator and the wall's force/torque sensor.
+The force laws of both are compiled cores here (:func:`contact_force`), which
+the simulator's kernel evaluates at every integrator stage; this module also
+holds their parameters (packed as :data:`ENV`), the seeded gust generator and
+the wall's force/torque sensor.
 
 Contact (documented choices; the paper gives no numbers): the wall is a plane
 through ``point`` with unit ``normal`` pointing out of the wall, into free
@@ -24,26 +25,49 @@ is passive: the energy it stores (½ k d²) and dissipates are both reported.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from phuav._jit import core, local
+from phuav._jit import core, inline_core, local
+from phuav._layout import Layout
+from phuav.lie.se3 import _cross_into
 from phuav.model.vehicle import _nonneg
-from phuav.sim.kernel import (
-    E_DLIN,
-    E_DQUAD,
-    E_SIZE,
-    E_WALL,
-    E_WC,
-    E_WEPS,
-    E_WK,
-    E_WMU,
-    E_WN,
-    E_WP,
-)
 
-__all__ = ["Wall", "Wind", "ForceSensor", "Environment"]
+__all__ = ["Wall", "Wind", "ForceSensor", "Environment", "ENV", "CONTACT"]
+
+#: The environment's packed parameters, one row per vehicle.
+ENV = Layout(
+    "env",
+    [
+        ("wall", 1, "flag", "1.0 when there is a wall"),
+        ("point", 3, "m", "a point of the wall plane, Ψ_I"),
+        ("normal", 3, "", "the wall's unit normal, out of the wall, Ψ_I"),
+        ("k", 1, "N/m", "wall stiffness"),
+        ("c", 1, "N s/m^2", "Hunt-Crossley damping"),
+        ("mu", 1, "", "Coulomb friction coefficient"),
+        ("eps", 1, "m/s", "friction regularisation speed"),
+        ("drag_linear", 1, "N s/m", "linear drag"),
+        ("drag_quadratic", 1, "N s^2/m^2", "quadratic drag"),
+    ],
+)
+E = ENV.idx
+E_SIZE = ENV.size
+#: What :func:`contact_force` reports besides the wrench (and the simulator
+#: keeps per vehicle at the end of each tick, for the sensor).
+CONTACT = Layout(
+    "contact",
+    [
+        ("F_n", 1, "N", "normal contact force"),
+        ("P_wall", 1, "W", "power into the wall"),
+        ("P_diss", 1, "W", "power dissipated in the contact (damper, friction)"),
+        ("P_wind", 1, "W", "power of the wind drag on the vehicle"),
+        ("F", 3, "N", "contact force on the vehicle, Ψ_I"),
+    ],
+)
+CI = CONTACT.idx
+CONTACT_SIZE = CONTACT.size
 
 
 def _vec3(name, v):
@@ -160,17 +184,120 @@ class Environment:
         e = np.zeros(E_SIZE)
         if self.wall is not None:
             w = self.wall
-            e[E_WALL] = 1.0
-            e[E_WP : E_WP + 3] = w.point
-            e[E_WN : E_WN + 3] = w.normal
-            e[E_WK] = w.stiffness
-            e[E_WC] = w.damping
-            e[E_WMU] = w.friction
-            e[E_WEPS] = w.friction_eps
+            e[E.wall] = 1.0
+            e[ENV.slice("point")] = w.point
+            e[ENV.slice("normal")] = w.normal
+            e[E.k] = w.stiffness
+            e[E.c] = w.damping
+            e[E.mu] = w.friction
+            e[E.eps] = w.friction_eps
         if self.wind is not None:
-            e[E_DLIN] = self.wind.drag_linear
-            e[E_DQUAD] = self.wind.drag_quadratic
+            e[E.drag_linear] = self.wind.drag_linear
+            e[E.drag_quadratic] = self.wind.drag_quadratic
         return e
+
+
+@inline_core
+def contact_force(env, H, T, r_E, wind, F_B, out):
+    """Unilateral compliant wall at the tip, plus wind drag; body wrench in F_B.
+
+    Wall: penetration ``d = n·(p_w − p_E)``; normal force
+    ``F_n = max(0, k d + c d ḋ)`` for d > 0 (a Hunt–Crossley spring-damper that
+    never pulls and is continuous at first touch); smooth Coulomb friction
+    ``F_t = −μ F_n v_t/√(|v_t|² + ε²)``.
+    Wind: drag ``−(c₁ + c₂|v_rel|) v_rel`` at the CoM, v_rel = R v − w
+    (``wind`` = w, m/s in Ψ_I).
+
+    ``out`` (:data:`CONTACT`) receives the normal force, the power into the
+    wall, the contact's dissipation rate, the wind's power into the vehicle
+    and F, the contact force on the vehicle in Ψ_I (N), what the wall's force
+    sensor reacts to.
+    """
+    for i in range(6):
+        F_B[i] = 0.0
+    Fn = 0.0
+    p_in = 0.0
+    diss = 0.0
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    if env[E.wall] > 0.5:
+        rx, ry, rz = r_E[0], r_E[1], r_E[2]
+        # tip velocity in Ψ_I: R (v + ω × r_E)
+        vb0 = T[3] + T[1] * rz - T[2] * ry
+        vb1 = T[4] + T[2] * rx - T[0] * rz
+        vb2 = T[5] + T[0] * ry - T[1] * rx
+        vI0 = H[0, 0] * vb0 + H[0, 1] * vb1 + H[0, 2] * vb2
+        vI1 = H[1, 0] * vb0 + H[1, 1] * vb1 + H[1, 2] * vb2
+        vI2 = H[2, 0] * vb0 + H[2, 1] * vb1 + H[2, 2] * vb2
+        p0 = H[0, 3] + H[0, 0] * rx + H[0, 1] * ry + H[0, 2] * rz
+        p1 = H[1, 3] + H[1, 0] * rx + H[1, 1] * ry + H[1, 2] * rz
+        p2 = H[2, 3] + H[2, 0] * rx + H[2, 1] * ry + H[2, 2] * rz
+        n0, n1, n2 = env[E.normal], env[E.normal + 1], env[E.normal + 2]
+        d = n0 * (env[E.point] - p0) + n1 * (env[E.point + 1] - p1) + n2 * (env[E.point + 2] - p2)
+        if d > 0.0:
+            vn = n0 * vI0 + n1 * vI1 + n2 * vI2
+            ddot = -vn
+            k = env[E.k]
+            Fn = d * (k + env[E.c] * ddot)
+            if Fn < 0.0:
+                Fn = 0.0
+            vt0 = vI0 - vn * n0
+            vt1 = vI1 - vn * n1
+            vt2 = vI2 - vn * n2
+            vt2n = vt0 * vt0 + vt1 * vt1 + vt2 * vt2
+            eps = env[E.eps]
+            mu = env[E.mu] * Fn / math.sqrt(vt2n + eps * eps)
+            F0 = Fn * n0 - mu * vt0
+            F1 = Fn * n1 - mu * vt1
+            F2 = Fn * n2 - mu * vt2
+            cx, cy, cz = F0, F1, F2
+            p_in = -(F0 * vI0 + F1 * vI1 + F2 * vI2)
+            diss = p_in - k * d * ddot
+            fb0 = H[0, 0] * F0 + H[1, 0] * F1 + H[2, 0] * F2
+            fb1 = H[0, 1] * F0 + H[1, 1] * F1 + H[2, 1] * F2
+            fb2 = H[0, 2] * F0 + H[1, 2] * F1 + H[2, 2] * F2
+            F_B[0] = ry * fb2 - rz * fb1
+            F_B[1] = rz * fb0 - rx * fb2
+            F_B[2] = rx * fb1 - ry * fb0
+            F_B[3] = fb0
+            F_B[4] = fb1
+            F_B[5] = fb2
+    p_wind = 0.0
+    c1 = env[E.drag_linear]
+    c2 = env[E.drag_quadratic]
+    if c1 > 0.0 or c2 > 0.0:
+        v0 = H[0, 0] * T[3] + H[0, 1] * T[4] + H[0, 2] * T[5]
+        v1 = H[1, 0] * T[3] + H[1, 1] * T[4] + H[1, 2] * T[5]
+        v2 = H[2, 0] * T[3] + H[2, 1] * T[4] + H[2, 2] * T[5]
+        r0 = v0 - wind[0]
+        r1 = v1 - wind[1]
+        r2 = v2 - wind[2]
+        s = -(c1 + c2 * math.sqrt(r0 * r0 + r1 * r1 + r2 * r2))
+        F0 = s * r0
+        F1 = s * r1
+        F2 = s * r2
+        p_wind = F0 * v0 + F1 * v1 + F2 * v2
+        F_B[3] += H[0, 0] * F0 + H[1, 0] * F1 + H[2, 0] * F2
+        F_B[4] += H[0, 1] * F0 + H[1, 1] * F1 + H[2, 1] * F2
+        F_B[5] += H[0, 2] * F0 + H[1, 2] * F1 + H[2, 2] * F2
+    out[CI.F_n] = Fn
+    out[CI.P_wall] = p_in
+    out[CI.P_diss] = diss
+    out[CI.P_wind] = p_wind
+    out[CI.F] = cx
+    out[CI.F + 1] = cy
+    out[CI.F + 2] = cz
+
+
+@core
+def _gap(env, H, r_E):
+    """Penetration d = n·(p_w − p_E) of the tip into the wall (> 0 in contact)."""
+    d = 0.0
+    for a in range(3):
+        p = H[a, 3] + H[a, 0] * r_E[0] + H[a, 1] * r_E[1] + H[a, 2] * r_E[2]
+        d += env[E.normal + a] * (env[E.point + a] - p)
+    return d
 
 
 class GustState:
@@ -239,16 +366,11 @@ def _sensor_read_into(env, F, p_tip, bias, sig, slots, nz, alpha, first, y):
     f·(−n).  With no wall, env's point and normal are zero.
     """
     z = local(6)
-    f0, f1, f2 = -F[0], -F[1], -F[2]
-    a0 = p_tip[0] - env[E_WP]
-    a1 = p_tip[1] - env[E_WP + 1]
-    a2 = p_tip[2] - env[E_WP + 2]
-    z[0] = a1 * f2 - a2 * f1
-    z[1] = a2 * f0 - a0 * f2
-    z[2] = a0 * f1 - a1 * f0
-    z[3] = f0
-    z[4] = f1
-    z[5] = f2
+    a = local(3)
+    for i in range(3):
+        z[3 + i] = -F[i]
+        a[i] = p_tip[i] - env[E.point + i]
+    _cross_into(a, z[3:6], z[0:3])
     for i in range(6):
         z[i] += bias[i]
     for part in range(2):
@@ -258,4 +380,24 @@ def _sensor_read_into(env, F, p_tip, bias, sig, slots, nz, alpha, first, y):
                 z[3 * part + i] += sig[part] * nz[j, i]
     for i in range(6):
         y[i] = z[i] if first else y[i] + alpha * (z[i] - y[i])
-    return -(y[3] * env[E_WN] + y[4] * env[E_WN + 1] + y[5] * env[E_WN + 2])
+    return -(y[3] * env[E.normal] + y[4] * env[E.normal + 1] + y[5] * env[E.normal + 2])
+
+
+@core
+def _sensed_body_wrench(env, y, H, out):
+    """The wrench (τ, f) the environment applies to the vehicle, in Ψ_B at the
+    centre of mass, from the wall sensor's reading ``y`` (the tip's wrench on
+    the wall at the wall's point, Ψ_I axes) and the pose ``H`` the controller
+    knows: f = −y_f, τ = −y_τ + (p_w − ξ) × f, both rotated by Rᵀ."""
+    f = local(3)
+    d = local(3)
+    tI = local(3)
+    for a in range(3):
+        f[a] = -y[3 + a]
+        d[a] = env[E.point + a] - H[a, 3]
+    _cross_into(d, f, tI)
+    for a in range(3):
+        tI[a] -= y[a]
+    for a in range(3):
+        out[a] = H[0, a] * tI[0] + H[1, a] * tI[1] + H[2, a] * tI[2]
+        out[3 + a] = H[0, a] * f[0] + H[1, a] * f[1] + H[2, a] * f[2]

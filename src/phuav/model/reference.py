@@ -74,5 +74,42 @@ class Schedule:
         a = self.rpy(t)
         return se3.make_pose(se3.rpy_to_R(a[..., 0], a[..., 1], a[..., 2]), self.position(t))
 
+    def twists(self, t) -> np.ndarray:
+        """Body twist T^{D,I}_D = (ω, v) of Ψ_D and its rate at time(s) t, (..., 12).
+
+        On a linear segment the position and the angles move at constant rates
+        (ṗ, ȧ), so v = Rᵀ ṗ, ω = E(a) ȧ with E the ZYX map, v̇ = −ω × v and ω̇ =
+        (∂E/∂a · ȧ) ȧ; both are zero while a keyframe holds, and for ``"step"``
+        interpolation (the jumps carry no twist).  At a keyframe the segment
+        that starts there is used.
+        """
+        t = np.asarray(t, dtype=np.float64)
+        out = np.zeros(t.shape + (12,))
+        if self.interpolation == "step" or len(self._t) < 2:
+            return out
+        i = np.clip(np.searchsorted(self._t, t, side="right") - 1, 0, len(self._t) - 2)
+        inside = (t >= self._t[0]) & (t < self._t[-1])
+        dt = self._t[i + 1] - self._t[i]
+        pdot = (self._p[i + 1] - self._p[i]) / dt[..., None]
+        adot = (self._a[i + 1] - self._a[i]) / dt[..., None]
+        a = self.rpy(t)
+        r, p = a[..., 0], a[..., 1]
+        dr, dp, dy = adot[..., 0], adot[..., 1], adot[..., 2]
+        sr, cr, sp, cp = np.sin(r), np.cos(r), np.sin(p), np.cos(p)
+        w = np.stack([dr - dy * sp, dp * cr + dy * sr * cp, -dp * sr + dy * cr * cp], axis=-1)
+        dw = np.stack(
+            [
+                -dy * cp * dp,
+                -dp * sr * dr + dy * (cr * cp * dr - sr * sp * dp),
+                -dp * cr * dr + dy * (-sr * cp * dr - cr * sp * dp),
+            ],
+            axis=-1,
+        )
+        R = se3.rpy_to_R(r, p, a[..., 2])
+        v = np.einsum("...ji,...j->...i", R, pdot)
+        dv = -np.cross(w, v)
+        tw = np.concatenate([w, v, dw, dv], axis=-1)
+        return np.where(inside[..., None], tw, 0.0)
+
     def __call__(self, t: float) -> np.ndarray:
         return self.poses(t)

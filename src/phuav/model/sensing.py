@@ -16,10 +16,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from phuav._jit import core, local
+from phuav._layout import Layout
 from phuav.lie.se3 import _so3_exp_into
 from phuav.model.vehicle import _nonneg
 
 __all__ = ["Sensing", "Timing"]
+
+#: A row of the estimator's ring buffer of past true states.
+PAST = Layout("past_state", [("H", 16, "m", "pose H^I_B"), ("T", 6, "rad/s, m/s", "body twist")])
+B = PAST.idx
 
 
 @dataclass(frozen=True)
@@ -94,7 +99,7 @@ class Sensing:
 def _measure_into(k, H, T, buf, delay, sig, slots, nz, Hm, Tm):
     """The estimate at tick k of one vehicle: the state ``delay`` ticks ago, corrupted.
 
-    ``buf`` (delay + 1, 22) is the vehicle's ring buffer of past (H, T) (tick j
+    ``buf`` (delay + 1, PAST.size) is the vehicle's ring buffer of past (H, T) (tick j
     in row j mod (delay + 1); before tick ``delay`` the oldest is tick 0);
     ``sig`` = (σ_R, σ_p, σ_ω, σ_v) and ``slots`` their rows in the tick's
     standard-normal draws ``nz`` (n_kinds, 3), −1 for a noise that is off.
@@ -104,15 +109,15 @@ def _measure_into(k, H, T, buf, delay, sig, slots, nz, Hm, Tm):
     w = k % D
     for a in range(4):
         for b in range(4):
-            buf[w, 4 * a + b] = H[a, b]
+            buf[w, B.H + 4 * a + b] = H[a, b]
     for a in range(6):
-        buf[w, 16 + a] = T[a]
+        buf[w, B.T + a] = T[a]
     r = (k - delay) % D if k >= delay else 0
     for a in range(4):
         for b in range(4):
-            Hm[a, b] = buf[r, 4 * a + b]
+            Hm[a, b] = buf[r, B.H + 4 * a + b]
     for a in range(6):
-        Tm[a] = buf[r, 16 + a]
+        Tm[a] = buf[r, B.T + a]
     j = int(slots[0])
     if j >= 0:
         u = local(3)

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from phuav._jit import core, gufunc
+from phuav._layout import Layout
 from phuav.lie import se3
 from phuav.model.betax import BETAX, IDLE_THRUST
 from phuav.model.betax import EE_LENGTH as EE_LENGTH  # re-exported (drawings)
@@ -169,31 +170,38 @@ def per_vehicle(objs, fn) -> np.ndarray:
     return np.stack([cache[i] for i in ids])
 
 
-#: Layout of one rotor's row of the packed allocation model (n, A_SIZE): the
-#: rotor's column of M, its row of M⁺, and its thrust limits.
-A_M, A_MP, A_LO, A_HI = 0, 6, 12, 13
-A_SIZE = 14
+#: One rotor's row of the packed allocation model (n, ALLOCATION.size).
+ALLOCATION = Layout(
+    "allocation",
+    [
+        ("M", 6, "m, 1", "the rotor's column of M (12)"),
+        ("M_pinv", 6, "1/m, 1", "its row of M⁺"),
+        ("lo", 1, "N", "lower thrust limit (idle)"),
+        ("hi", 1, "N", "upper thrust limit"),
+    ],
+)
+AL = ALLOCATION.idx
 
 
 @core
 def _allocate_into(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW):
     """λ = clip(M⁺ W, λ_min, λ_max), achieved M λ and ΔW_c = M λ − W (Remark 3),
-    for one vehicle; ``alm`` (n, A_SIZE) is its packed model, flags are 1.0/0.0."""
+    for one vehicle; ``alm`` (n, ALLOCATION.size) is its packed model, flags are 1.0/0.0."""
     n = alm.shape[0]
     for k in range(n):
         s = 0.0
         for j in range(6):
-            s += alm[k, A_MP + j] * W[j]
+            s += alm[k, AL.M_pinv + j] * W[j]
         lam_u[k] = s
-        lo = alm[k, A_LO]
-        hi = alm[k, A_HI]
+        lo = alm[k, AL.lo]
+        hi = alm[k, AL.hi]
         lam[k] = min(max(s, lo), hi)
         sat_lo[k] = 1.0 if s <= lo else 0.0
         sat_hi[k] = 1.0 if s >= hi else 0.0
     for i in range(6):
         s = 0.0
         for k in range(n):
-            s += alm[k, A_M + i] * lam[k]
+            s += alm[k, AL.M + i] * lam[k]
         Wa[i] = s
         dW[i] = s - W[i]
 
@@ -207,7 +215,7 @@ def _g_allocate(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW):
 
 
 def allocation_rows(M, M_pinv, thrust_min, thrust_max) -> np.ndarray:
-    """The packed allocation model (..., n, A_SIZE) read by the compiled allocation."""
+    """The packed allocation model (..., n, ALLOCATION.size) read by the compiled allocation."""
     M = np.asarray(M, dtype=np.float64)
     Mp = np.asarray(M_pinv, dtype=np.float64)
     lo = np.asarray(thrust_min, dtype=np.float64)
@@ -218,11 +226,11 @@ def allocation_rows(M, M_pinv, thrust_min, thrust_max) -> np.ndarray:
             f"M must be (..., 6, n) and M_pinv (..., n, 6); got {M.shape} and {Mp.shape}"
         )
     lead = np.broadcast_shapes(M.shape[:-2], Mp.shape[:-2], lo.shape[:-1], hi.shape[:-1])
-    alm = np.empty(lead + (n, A_SIZE))
-    alm[..., A_M : A_M + 6] = np.swapaxes(M, -1, -2)
-    alm[..., A_MP : A_MP + 6] = Mp
-    alm[..., A_LO] = lo
-    alm[..., A_HI] = hi
+    alm = np.empty(lead + (n, ALLOCATION.size))
+    alm[..., ALLOCATION.slice("M")] = np.swapaxes(M, -1, -2)
+    alm[..., ALLOCATION.slice("M_pinv")] = Mp
+    alm[..., AL.lo] = lo
+    alm[..., AL.hi] = hi
     return alm
 
 

@@ -1,120 +1,309 @@
 """The closed loop at the controller rate, compiled: one implementation, two drivers.
 
-A controller tick of one vehicle is two cores:
+A controller tick of one vehicle is three steps:
 
 * :func:`_tick_begin`: the true twist, the set-point (and the energy E_ref it
-  injects when it moves), and the estimate the controller sees
-  (:func:`phuav.sensing._measure_into`);
-* :func:`_tick_end`: given the desired wrench, the allocation
-  (:func:`phuav.vehicle._allocate_into`), rotor speed commands, the held wind,
-  user wrench and ΔW_c, the wall sensor, the running statistics
-  (:func:`phuav.results._stats_update` with the energies of
-  :func:`phuav.results._energy_terms`), the log, and the physics up to the
-  next tick (:func:`phuav._kernel._advance_one`).
+  injects when it moves), the wall sensor, and the controller's input record
+  (:data:`~phuav.control.interface.CONTROLLER_INPUT`: the estimate of
+  :func:`phuav.model.sensing._measure_into`, the reference and its twist, the
+  sensed wrench);
+* the controller: its compiled ``wrench`` and ``update`` through function
+  pointers (:func:`_tick_law`), or a Python controller called between the
+  compiled halves;
+* :func:`_tick_end`: the allocation (:func:`phuav.model.vehicle._allocate_into`),
+  rotor speed commands, the held wind, user wrench and ΔW_c, the running
+  statistics (:func:`phuav.sim.results._stats_update` with the energies of
+  :func:`phuav.sim.results._energy_terms`), the log, and the physics up to the
+  next tick (:func:`phuav.sim.kernel._advance_one`).
 
-Between them comes the controller.  For the built-in EB-PBC it is the
-compiled law (36)–(40) and :func:`run_block_serial`/:func:`run_block_parallel`
-run whole blocks of ticks for each vehicle in one call (vehicles in parallel,
-each one's state staying in cache); any other controller is called from Python
-between :func:`begin_*` and :func:`end_*`, one tick at a time.  Both drivers
-call the same two cores, so they give the same numbers.
+:func:`run_block_serial`/:func:`run_block_parallel` run whole blocks of ticks
+of a compiled controller for each vehicle in one call (vehicles in parallel
+threads, each one's state staying in cache); a Python controller runs between
+:func:`begin_serial` and :func:`end_serial`, one tick at a time.  Both call
+the same cores, so they give the same numbers, and no controller is a special
+case: the loop is compiled once and calls whatever functions it is given.
 
 Vehicles are independent: a vehicle whose state diverges stops at the tick
 that finds it (logged as its last tick); the others go on.
 
-Arrays (N vehicles, n rotors), all C-ordered float64 unless said:
-
-``H`` (N, 4, 4), ``P`` (N, 6), ``wr`` (N, n), ``acc`` (N, ACC_SIZE), ``held``
-(N, HELD_SIZE), ``contact`` (N, 7), ``status`` (N,) int64: the kernel's state.
-``HIDc`` (N, 4, 4) the set-point in use; ``Tt``, ``Hm``, ``Tm``, ``W`` the
-tick's true twist, estimate and desired wrench; ``Y`` (N, Y_SIZE) and ``Yr``
-(N, YR_SIZE, n) the tick's other outputs; ``S`` (N, S_SIZE) per-vehicle loop
-state; ``ST`` (N, ST_SIZE) and ``sat_time`` (N, n) the statistics; ``buf``
-(N, delay + 1, 22) the estimator's ring buffer; ``LG`` (L, N, L_SIZE) and
-``LR`` (L, N, LR_SIZE, n) the log; ``gp`` (G_SIZE,) the loop's settings;
-``noise`` (B, n_kinds, N, 3) the block's standard-normal draws.
+The arrays travel in named tuples of batch arrays (N vehicles, n rotors, all
+C-ordered float64 unless said): :class:`Batch` (state and per-tick outputs),
+:class:`Params`, :class:`Logs` and :class:`Refs`; every packed row has a
+declared :class:`~phuav._layout.Layout` below.  ``gp`` (:data:`SETTINGS`) holds
+the loop's settings, ``noise`` (B, n_kinds, N, 3) a block's standard-normal
+draws.
 """
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit, prange
+from collections import namedtuple
 
-from phuav._jit import JIT, borrow, core, local
-from phuav.control.ebpbc import C_HCS, C_M, _ebpbc_potential, _ebpbc_wrench_into, _unpack_into
+import numpy as np
+from numba import njit
+
+from phuav._jit import JIT, borrow, core, inline_core, local
+from phuav._layout import Layout
 from phuav.lie.se3 import _mul4_into
 from phuav.model.dynamics import _twist_into
-from phuav.model.environment import _gust_advance, _sensor_read_into
+from phuav.model.environment import _gust_advance, _sensed_body_wrench, _sensor_read_into
 from phuav.model.sensing import _measure_into
-from phuav.model.vehicle import A_HI, A_LO, _allocate_into
+from phuav.model.vehicle import AL, _allocate_into
 from phuav.sim import kernel as K
-from phuav.sim.results import _energy_terms, _stats_update
+from phuav.sim.kernel import HD, Body, Drive, Law, Plant, V
+from phuav.sim.results import EN, ENERGY_SIZE, EnergyInputs, _energy_terms, _stats_update
 
-# settings gp
-(G_DT_C, G_H, G_NSUB, G_NTICKS, G_LOGEVERY, G_SUMMARY, G_IDEAL, G_HASCTRL, G_DELAY) = range(9)
-G_SIG = 9  # (σ_R, σ_p, σ_ω, σ_v)
-G_NZE = 13  # their noise rows
-G_WMEAN = 17  # mean wind (3)
-G_GA, G_GB, G_NZG = 20, 21, 22  # gust filter a, b, noise row
-G_SBIAS = 23  # sensor bias (6)
-G_SSIG = 29  # sensor (σ_τ, σ_f)
-G_NZS = 31  # their noise rows
-G_SALPHA = 33
-G_SIZE = 34
+#: The loop's settings, one row for the batch.
+SETTINGS = Layout(
+    "settings",
+    [
+        ("dt_c", 1, "s", "controller period"),
+        ("h", 1, "s", "physics step"),
+        ("nsub", 1, "", "physics steps per tick"),
+        ("nticks", 1, "", "ticks of the run"),
+        ("log_every", 1, "", "log every n-th tick"),
+        ("summary", 1, "flag", "log only the first and last ticks"),
+        ("ideal", 1, "flag", "the continuous law drives the vehicle, no hold or limits"),
+        ("stage", 1, "flag", "the controller has a compiled law (E_mismatch, ideal)"),
+        ("energy", 1, "flag", "the controller declares its potential and dissipation"),
+        ("delay", 1, "ticks", "sensing latency"),
+        ("sig", 4, "rad, m, rad/s, m/s", "estimate noise σ_R, σ_p, σ_ω, σ_v"),
+        ("nz_est", 4, "", "their rows in the tick's noise draws (−1: off)"),
+        ("wind_mean", 3, "m/s", "mean wind, Ψ_I"),
+        ("gust_a", 1, "", "gust filter a"),
+        ("gust_b", 1, "m/s", "gust filter b"),
+        ("nz_gust", 1, "", "the gusts' noise row (−1: off)"),
+        ("sensor_bias", 6, "N m, N", "wall-sensor bias (τ, f)"),
+        ("sensor_sig", 2, "N m, N", "wall-sensor noise σ_τ, σ_f"),
+        ("nz_sensor", 2, "", "their noise rows (−1: off)"),
+        ("sensor_alpha", 1, "", "wall-sensor low-pass coefficient"),
+        ("has_ws", 1, "flag", "the controller gets a sensed wrench"),
+    ],
+)
+G = SETTINGS.idx
+#: Per-vehicle loop state.
+STATE = Layout(
+    "loop_state",
+    [
+        ("E_ref", 1, "J", "energy injected by moving the set-point or the controller state"),
+        ("fail", 1, "s", "time the state diverged (NaN: it did not)"),
+        ("stop", 1, "tick", "the vehicle's last tick (−1: running)"),
+        ("log_k", 1, "row", "its last log row"),
+        ("gust", 3, "m/s", "the gust velocity"),
+        ("y", 6, "N m, N", "the wall sensor's (filtered) reading (τ, f)"),
+        ("bal0", 1, "J", "closed-loop balance at t = 0"),
+        ("balp0", 1, "J", "physical balance at t = 0"),
+    ],
+)
+S = STATE.idx
+#: Per-vehicle outputs of a tick.
+TICK = Layout(
+    "tick",
+    [
+        ("dW", 6, "N m, N", "ΔW_c (Remark 3)"),
+        ("W_act", 6, "N m, N", "the rotors' wrench M λ"),
+        ("f_meas", 1, "N", "measured normal force"),
+    ],
+)
+Y = TICK.idx
+#: Per-rotor outputs of a tick (one row each, n rotors wide).
+ROTOR_TICK = Layout(
+    "rotor_tick",
+    [
+        ("lam_cmd", 1, "N", "commanded (clipped) thrust"),
+        ("lam_u", 1, "N", "unclipped thrust M⁺ W"),
+        ("lam", 1, "N", "actual thrust k_f ω²"),
+        ("w_cmd", 1, "rad/s", "commanded rotor speed"),
+        ("sat_lo", 1, "flag", "at the lower thrust limit"),
+        ("sat_hi", 1, "flag", "at the upper thrust limit"),
+    ],
+)
+YR = ROTOR_TICK.idx
+#: A log row (one per logged tick and vehicle); per-rotor rows are ROTOR_TICK's.
+LOG = Layout(
+    "log",
+    [
+        ("H", 16, "m", "pose H^I_B"),
+        ("T", 6, "rad/s, m/s", "body twist (ω, v)"),
+        ("HID", 16, "m", "set-point H^I_D"),
+        ("P", 6, "kg m^2/s, kg m/s", "momentum"),
+        ("acc", K.ACC_SIZE, "J", "energy integrals (kernel.ACC)"),
+        ("E_ref", 1, "J", "energy injected by the set-point / controller state"),
+        ("contact", 7, "N, W", "contact state (environment.CONTACT)"),
+        ("W_des", 6, "N m, N", "desired wrench"),
+        ("dW", 6, "N m, N", "ΔW_c"),
+        ("W_act", 6, "N m, N", "rotor wrench"),
+        ("ft_meas", 6, "N m, N", "wall sensor reading"),
+        ("f_meas", 1, "N", "measured normal force"),
+        ("H_p", 1, "J", "the controller's potential V_c"),
+    ],
+)
+LG_ = LOG.idx
+#: Per-vehicle facts about the controller that the loop needs.
+CTRL_META = Layout(
+    "ctrl_meta",
+    [
+        ("m_hat", 1, "kg", "mass whose weight the law compensates"),
+        ("H_B_CS", 16, "m", "the point whose error the statistics report"),
+    ],
+)
+CM = CTRL_META.idx
 
-# per-vehicle loop state S
-S_EREF, S_FAIL, S_STOP, S_LOGK, S_GU, S_Y, S_BAL0, S_BALP0 = 0, 1, 2, 3, 4, 7, 13, 14
-S_SIZE = 15
-# tick outputs Y
-Y_DW, Y_WACT, Y_FT, Y_FMEAS = 0, 6, 12, 18
-Y_SIZE = 19
-# per-rotor tick outputs Yr
-YR_LCMD, YR_LU, YR_LACT, YR_WCMD, YR_SLO, YR_SHI = range(6)
-YR_SIZE = 6
-# log row LG
-L_H, L_T, L_HID, L_P, L_ACC, L_EREF, L_CONTACT = 0, 16, 22, 38, 44, 52, 53
-L_W, L_DW, L_WACT, L_FT, L_FMEAS, L_HP = 60, 66, 72, 78, 84, 85
-L_SIZE = 86
-# per-rotor log row LR: Yr's first rows
-LR_SIZE = YR_SIZE
+#: The batch's state and per-tick outputs (N leading).  ``inp`` (N, 2) holds
+#: the controller's input records: [0] what the controller sees, [1] scratch for
+#: the true state (the kernel's stages, energies).
+Batch = namedtuple(
+    "Batch",
+    ["H", "P", "wr", "acc", "held", "contact", "status", "Tt", "W", "ext", "Y", "Yr", "S",
+     "ST", "sat_time", "buf", "x", "xn", "inp"],
+)  # fmt: skip
+#: One vehicle's views of a Batch (``status`` apart) and its rotor workspace ``wk``.
+One = namedtuple(
+    "One",
+    ["H", "P", "wr", "acc", "held", "contact", "Tt", "W", "ext", "Y", "Yr", "S", "ST",
+     "sat_time", "buf", "x", "xn", "inp", "wk"],
+)  # fmt: skip
+#: Parameters: VEHICLE, ROTOR, allocation, ENV rows, controller params, CTRL_META.
+Params = namedtuple("Params", ["veh", "rot", "alm", "env", "p", "cm"])
+#: The log: LOG rows (L, N, ·), ROTOR_TICK rows (L, N, ·, n), controller state (L, N, n_x).
+Logs = namedtuple("Logs", ["LG", "LR", "LX"])
+#: Set-points: poses (K or 1, N or 1, 4, 4) and (T_ref, dT_ref) (K or 1, N or 1, 12).
+Refs = namedtuple("Refs", ["H", "tw"])
+
+
+@inline_core
+def _one(i, bt, pr, wk):
+    """Vehicle i's views of the batch (not reference counted: the batch arrays
+    outlive every call that uses them), with its rotor workspace ``wk``.
+    Inlined: a borrowed view must never be returned across a call."""
+    v = One(
+        borrow(bt.H[i]), borrow(bt.P[i]), borrow(bt.wr[i]), borrow(bt.acc[i]),
+        borrow(bt.held[i]), borrow(bt.contact[i]), borrow(bt.Tt[i]),
+        borrow(bt.W[i]), borrow(bt.ext[i]), borrow(bt.Y[i]), borrow(bt.Yr[i]), borrow(bt.S[i]),
+        borrow(bt.ST[i]), borrow(bt.sat_time[i]), borrow(bt.buf[i]), borrow(bt.x[i]),
+        borrow(bt.xn[i]), borrow(bt.inp[i]), borrow(wk),
+    )  # fmt: skip
+    q = Params(
+        borrow(pr.veh[i]), borrow(pr.rot[i]), borrow(pr.alm[i]), borrow(pr.env[i]),
+        borrow(pr.p[i]), borrow(pr.cm[i]),
+    )  # fmt: skip
+    return v, q
+
+
+# _copy_pose and _potential_at take a pose either as an array or as a field of
+# an input record: inlined, they are never a cached function of their own.
+# (Loaded from numba's cache, a non-inlined _potential_at specialised for both
+# kinds crashed the process, numba 0.68.)
+@inline_core
+def _copy_pose(src, dst):
+    for a in range(4):
+        for b in range(4):
+            dst[a, b] = src[a, b]
+
+
+@inline_core
+def _potential_at(v, fns, q, H_ref, x):
+    """The controller's potential at the true pose, reference ``H_ref``, state ``x``."""
+    inq = v.inp[1]
+    _copy_pose(v.H, inq.H)
+    _copy_pose(H_ref, inq.H_ref)
+    return fns[2][0](inq, q.p, x)
 
 
 @core
-def _tick_begin(k, ref, H, P, HIDc, Tt, Hm, Tm, S, buf, veh, ctrl, gp, nz):
-    """First half of tick k of one vehicle (see the module docstring)."""
+def _tick_begin(k, ref, rtw, v, q, fns, gp, nz):
+    """First part of tick k of one vehicle (see the module docstring)."""
+    veh, S_ = q.veh, v.S
     Jinv = local((3, 3))
-    for a in range(3):
-        for b in range(3):
-            Jinv[a, b] = veh[K.V_JINV + 3 * a + b]
-    _twist_into(Jinv, veh[K.V_M], P, Tt)
+    K._jinv(veh, Jinv)
+    _twist_into(Jinv, veh[V.m], v.P, v.Tt)
+    inp = v.inp[0]
     changed = k == 0
     for a in range(4):
         for b in range(4):
-            if ref[a, b] != HIDc[a, b]:
+            if ref[a, b] != inp.H_ref[a, b]:
                 changed = True
     if changed:
-        if k > 0 and gp[G_HASCTRL] > 0.5:
+        if k > 0 and gp[G.energy] > 0.5:
             # the set-point moved: the spring's potential jumps (E_ref)
-            S[S_EREF] += _ebpbc_potential(ctrl, H, ref) - _ebpbc_potential(ctrl, H, HIDc)
-        for a in range(4):
-            for b in range(4):
-                HIDc[a, b] = ref[a, b]
-    if gp[G_IDEAL] < 0.5:
+            S_[S.E_ref] += _potential_at(v, fns, q, ref, v.x) - _potential_at(
+                v, fns, q, inp.H_ref, v.x
+            )
+        _copy_pose(ref, inp.H_ref)
+    for i in range(6):
+        inp.T_ref[i] = rtw[i]
+        inp.dT_ref[i] = rtw[6 + i]
+    inp.t = k * gp[G.dt_c]
+    held = v.held
+    for i in range(3):
+        held[HD.wind + i] = gp[G.wind_mean + i] + S_[S.gust + i]
+    if k == 0:  # the contact at the initial state
+        K._contact_at(Body(v.H, v.P, v.wr, v.acc), Plant(veh, q.rot, q.env), Drive(held, held),
+                      Jinv, v.contact)  # fmt: skip
+    # the wall sensor
+    p_tip = local(3)
+    for a in range(3):
+        p_tip[a] = v.H[a, 3]
+        for b in range(3):
+            p_tip[a] += v.H[a, b] * veh[V.r_E + b]
+    v.Y[Y.f_meas] = _sensor_read_into(
+        q.env, v.contact[4:7], p_tip, gp[G.sensor_bias : G.sensor_bias + 6],
+        gp[G.sensor_sig : G.sensor_sig + 2], gp[G.nz_sensor : G.nz_sensor + 2], nz,
+        gp[G.sensor_alpha], k == 0, S_[S.y : S.y + 6],
+    )  # fmt: skip
+    if gp[G.ideal] > 0.5:
+        _copy_pose(v.H, inp.H)
+        for i in range(6):
+            inp.T[i] = v.Tt[i]
+    else:
         _measure_into(
-            k, H, Tt, buf, int(gp[G_DELAY]), gp[G_SIG : G_SIG + 4], gp[G_NZE : G_NZE + 4], nz,
-            Hm, Tm,
+            k, v.H, v.Tt, v.buf, int(gp[G.delay]), gp[G.sig : G.sig + 4],
+            gp[G.nz_est : G.nz_est + 4], nz, inp.H, inp.T,
         )  # fmt: skip
+    if gp[G.has_ws] > 0.5:
+        _sensed_body_wrench(q.env, S_[S.y : S.y + 6], inp.H, inp.W_s)
+        inp.has_ws = 1.0
+    # the stage record carries the tick's reference and sensed wrench
+    inq = v.inp[1]
+    inq.t = inp.t
+    inq.has_ws = inp.has_ws
+    _copy_pose(inp.H_ref, inq.H_ref)
+    for i in range(6):
+        inq.T_ref[i] = inp.T_ref[i]
+        inq.dT_ref[i] = inp.dT_ref[i]
+        inq.W_s[i] = inp.W_s[i]
+
+
+@core
+def _tick_law(v, q, fns, gp):
+    """The compiled controller's tick: W from ``wrench``, the next state from
+    ``update``; a change of state that moves the potential is E_ref too."""
+    inp = v.inp[0]
+    fns[0][0](inp, q.p, v.x, v.W)
+    n_x = v.x.shape[0]
+    if n_x == 0:
+        return
+    fns[1][0](inp, q.p, v.x, v.W, v.xn)
+    moved = False
+    for j in range(n_x):
+        if v.xn[j] != v.x[j]:
+            moved = True
+    if moved and gp[G.energy] > 0.5:
+        v.S[S.E_ref] += _potential_at(v, fns, q, inp.H_ref, v.xn) - _potential_at(
+            v, fns, q, inp.H_ref, v.x
+        )
+    for j in range(n_x):
+        v.x[j] = v.xn[j]
 
 
 @core
 def _log_slot(k, last, gp):
     """The log row of tick k, or −1 if it is not logged (``last``: the vehicle's
     last tick, always logged)."""
-    if gp[G_SUMMARY] > 0.5:
+    if gp[G.summary] > 0.5:
         if k == 0:
             return 0
         return 1 if last else -1
-    every = int(gp[G_LOGEVERY])
+    every = int(gp[G.log_every])
     if k % every == 0:
         return k // every
     if last:  # the final tick, or a vehicle's stop: the next row
@@ -123,224 +312,212 @@ def _log_slot(k, last, gp):
 
 
 @core
-def _tick_end(
-    k, H, P, wr, acc, held, contact, status, HIDc, Tt, W, ext, Y, Yr, S, ST, sat_time,
-    veh, rot, alm, ctrl, env, gp, nz, LG, LR, wk,
-):  # fmt: skip
-    """Second half of tick k of one vehicle; returns its status after the tick."""
-    H, P, wr, acc, held = borrow(H), borrow(P), borrow(wr), borrow(acc), borrow(held)
-    contact, HIDc, Tt, W, ext = borrow(contact), borrow(HIDc), borrow(Tt), borrow(W), borrow(ext)
-    Y, Yr, S, ST, sat_time = borrow(Y), borrow(Yr), borrow(S), borrow(ST), borrow(sat_time)
-    veh, rot, alm, ctrl, env = borrow(veh), borrow(rot), borrow(alm), borrow(ctrl), borrow(env)
-    gp, nz, LG, LR, wk = borrow(gp), borrow(nz), borrow(LG), borrow(LR), borrow(wk)
+def _write_log(slot, v, lg, Hp, i):
+    """Log row ``slot`` of vehicle i."""
+    row = lg.LG[slot, i]
+    HID = v.inp[0].H_ref
+    for a in range(4):
+        for b in range(4):
+            row[LG_.H + 4 * a + b] = v.H[a, b]
+            row[LG_.HID + 4 * a + b] = HID[a, b]
+    for j in range(6):
+        row[LG_.T + j] = v.Tt[j]
+        row[LG_.P + j] = v.P[j]
+        row[LG_.W_des + j] = v.W[j]
+        row[LG_.dW + j] = v.Y[Y.dW + j]
+        row[LG_.W_act + j] = v.Y[Y.W_act + j]
+        row[LG_.ft_meas + j] = v.S[S.y + j]
+    for j in range(K.ACC_SIZE):
+        row[LG_.acc + j] = v.acc[j]
+    row[LG_.E_ref] = v.S[S.E_ref]
+    for j in range(7):
+        row[LG_.contact + j] = v.contact[j]
+    row[LG_.f_meas] = v.Y[Y.f_meas]
+    row[LG_.H_p] = Hp  # the controller's potential, 0 without one
+    Yr = v.Yr
+    for r in range(Yr.shape[0]):
+        for j in range(Yr.shape[1]):
+            lg.LR[slot, i, r, j] = Yr[r, j]
+    for j in range(v.x.shape[0]):
+        lg.LX[slot, i, j] = v.x[j]
+    v.S[S.log_k] = slot
+
+
+@core
+def _tick_end(k, i, status, v, q, fns, gp, nz, lg):
+    """Last part of tick k of vehicle i (``status`` before the tick); returns
+    its status after the tick."""
+    wr, Yr, S_, alm = v.wr, v.Yr, v.S, q.alm
     n = wr.shape[0]
-    ideal = gp[G_IDEAL] > 0.5
-    has_ctrl = gp[G_HASCTRL] > 0.5
-    dt_c = gp[G_DT_C]
+    ideal = gp[G.ideal] > 0.5
+    dt_c = gp[G.dt_c]
     t = k * dt_c
-    lam = Yr[YR_LCMD]
-    lam_u = Yr[YR_LU]
-    slo = Yr[YR_SLO]
-    shi = Yr[YR_SHI]
-    dW = Y[Y_DW : Y_DW + 6]
-    Wa = Y[Y_WACT : Y_WACT + 6]
-    _allocate_into(alm, W, lam, lam_u, slo, shi, Wa, dW)
+    lam, lam_u, slo, shi = Yr[YR.lam_cmd], Yr[YR.lam_u], Yr[YR.sat_lo], Yr[YR.sat_hi]
+    dW = v.Y[Y.dW : Y.dW + 6]
+    Wa = v.Y[Y.W_act : Y.W_act + 6]
+    _allocate_into(alm, v.W, lam, lam_u, slo, shi, Wa, dW)
     if ideal:  # no limits: the rotors deliver M⁺ W exactly
         for j in range(n):
             lam[j] = lam_u[j]
-            slo[j] = 1.0 if lam_u[j] < alm[j, A_LO] else 0.0
-            shi[j] = 1.0 if lam_u[j] > alm[j, A_HI] else 0.0
-        for i in range(6):
-            dW[i] = 0.0
-    wcmd = Yr[YR_WCMD]
+            slo[j] = 1.0 if lam_u[j] < alm[j, AL.lo] else 0.0
+            shi[j] = 1.0 if lam_u[j] > alm[j, AL.hi] else 0.0
+        for j in range(6):
+            dW[j] = 0.0
+    wcmd = Yr[YR.w_cmd]
     for j in range(n):
-        wcmd[j] = np.sqrt(max(lam[j], 0.0) / rot[j, K.R_KF])
+        wcmd[j] = np.sqrt(max(lam[j], 0.0) / q.rot[j, K.R.k_f])
     if k == 0:
         for j in range(n):
             wr[j] = wcmd[j]  # motors start at their first command (spun up, armed)
-    for i in range(3):
-        held[i] = gp[G_WMEAN + i] + S[S_GU + i]
-    for i in range(6):
-        held[3 + i] = ext[i]
-        held[9 + i] = dW[i]
-    if k == 0:  # the contact at the initial state
-        K._advance_one(
-            H, P, wr, acc, veh, rot, ctrl, HIDc, env, held, wcmd, gp[G_H], 0, ideal, has_ctrl,
-            contact, wk,
-        )  # fmt: skip
-    lam_act = Yr[YR_LACT]
+    held = v.held
+    for j in range(6):
+        held[HD.W_ext + j] = v.ext[j]
+        held[HD.dW_c + j] = dW[j]
+    lam_act = Yr[YR.lam]
     for j in range(n):
-        lam_act[j] = lam_u[j] if ideal else rot[j, K.R_KF] * wr[j] * wr[j]
-    for i in range(6):
+        lam_act[j] = lam_u[j] if ideal else q.rot[j, K.R.k_f] * wr[j] * wr[j]
+    for a in range(6):
         s = 0.0
         for j in range(n):
-            s += rot[j, K.R_COL + i] * lam_act[j]
-        Wa[i] = s
-    # the wall sensor
-    p_tip = local(3)
-    for a in range(3):
-        p_tip[a] = H[a, 3]
-        for b in range(3):
-            p_tip[a] += H[a, b] * veh[K.V_RE + b]
-    Y[Y_FMEAS] = _sensor_read_into(
-        env, contact[4:7], p_tip, gp[G_SBIAS : G_SBIAS + 6], gp[G_SSIG : G_SSIG + 2],
-        gp[G_NZS : G_NZS + 2], nz, gp[G_SALPHA], k == 0, S[S_Y : S_Y + 6],
-    )  # fmt: skip
-    for i in range(6):
-        Y[Y_FT + i] = S[S_Y + i]
-    last = k == int(gp[G_NTICKS]) or status != K.ST_OK
+            s += q.rot[j, K.R.col + a] * lam_act[j]
+        Wa[a] = s
+    last = k == int(gp[G.nticks]) or status != K.ST_OK
     # running statistics, energy balance included
+    energy = gp[G.energy] > 0.5
+    HID = v.inp[0].H_ref
+    Hb = local((4, 4))
     H_CS = local((4, 4))
-    Hp = 0.0
-    if has_ctrl:
-        Hb = local((4, 4))
-        _unpack_into(ctrl, C_HCS, Hb)
-        _mul4_into(H, Hb, H_CS)
-        Hp = _ebpbc_potential(ctrl, H, HIDc)
-    else:
-        for a in range(4):
-            for b in range(4):
-                H_CS[a, b] = H[a, b]
-    en = local(6)
-    _energy_terms(H, P, acc, S[S_EREF], Hp, veh, env, ctrl[C_M], has_ctrl, en)
+    for a in range(4):
+        for b in range(4):
+            Hb[a, b] = q.cm[CM.H_B_CS + 4 * a + b]
+    _mul4_into(v.H, Hb, H_CS)
+    Hp = _potential_at(v, fns, q, HID, v.x) if energy else 0.0
+    en = local(ENERGY_SIZE)
+    _energy_terms(
+        v.H, v.P, v.acc, q.veh, q.env, EnergyInputs(S_[S.E_ref], Hp, q.cm[CM.m_hat], energy), en
+    )
     if k == 0:
-        S[S_BAL0] = en[5]
-        S[S_BALP0] = en[3]
+        S_[S.bal0] = en[EN.balance]
+        S_[S.balp0] = en[EN.balance_phys]
     _stats_update(
-        ST, sat_time, t, H_CS, HIDc, contact[0], slo, shi, 0.0 if last else dt_c, has_ctrl,
-        en[5] - S[S_BAL0], en[4],
+        v.ST, v.sat_time, t, H_CS, HID, v.contact[0], slo, shi, 0.0 if last else dt_c, energy,
+        en[EN.balance] - S_[S.bal0], en[EN.H_cl],
     )  # fmt: skip
     slot = _log_slot(k, last, gp)
     if slot >= 0:
-        row = LG[slot]
-        for a in range(4):
-            for b in range(4):
-                row[L_H + 4 * a + b] = H[a, b]
-                row[L_HID + 4 * a + b] = HIDc[a, b]
-        for i in range(6):
-            row[L_T + i] = Tt[i]
-            row[L_P + i] = P[i]
-            row[L_W + i] = W[i]
-            row[L_DW + i] = dW[i]
-            row[L_WACT + i] = Wa[i]
-            row[L_FT + i] = Y[Y_FT + i]
-        for i in range(K.ACC_SIZE):
-            row[L_ACC + i] = acc[i]
-        row[L_EREF] = S[S_EREF]
-        for i in range(7):
-            row[L_CONTACT + i] = contact[i]
-        row[L_FMEAS] = Y[Y_FMEAS]
-        row[L_HP] = Hp  # H_p (33), 0 without an EB-PBC controller
-        for r in range(YR_SIZE):
-            for j in range(n):
-                LR[slot, r, j] = Yr[r, j]
-        S[S_LOGK] = slot
+        _write_log(slot, v, lg, Hp, i)
     if last:
-        S[S_STOP] = k
+        S_[S.stop] = k
         return status
+    law = Law(fns, q.p, v.x, v.inp[1], gp[G.stage] > 0.5, ideal, energy)
     st = K._advance_one(
-        H, P, wr, acc, veh, rot, ctrl, HIDc, env, held, wcmd, gp[G_H], int(gp[G_NSUB]), ideal,
-        has_ctrl, contact, wk,
+        Body(v.H, v.P, wr, v.acc), Plant(q.veh, q.rot, q.env), Drive(held, wcmd), law, gp[G.h],
+        int(gp[G.nsub]), v.contact, v.wk,
     )  # fmt: skip
     if st != K.ST_OK:
-        S[S_FAIL] = t + dt_c
-    if gp[G_NZG] >= 0:
-        _gust_advance(S[S_GU : S_GU + 3], gp[G_GA], gp[G_GB], nz[int(gp[G_NZG])])
+        S_[S.fail] = t + dt_c
+    if gp[G.nz_gust] >= 0:
+        _gust_advance(S_[S.gust : S.gust + 3], gp[G.gust_a], gp[G.gust_b], nz[int(gp[G.nz_gust])])
     return st
 
 
 @core
-def _run_vehicle(
-    i, k0, k1, refs, noise, H, P, wr, acc, held, contact, status, HIDc, Tt, Hm, Tm, W, ext,
-    Y, Yr, S, ST, sat_time, buf, LG, LR, veh, rot, alm, ctrl, env, gp, wk,
-):  # fmt: skip
-    """Ticks k0 .. k1 − 1 of vehicle i with the EB-PBC law (36)–(40); returns its status."""
-    ideal = gp[G_IDEAL] > 0.5
-    ir = i if refs.shape[1] > 1 else 0
-    st = status[i]
+def _run_vehicle(i, k0, k1, refs, noise, bt, pr, fns, gp, lg):
+    """Ticks k0 .. k1 − 1 of vehicle i with its compiled controller; returns its status."""
+    ir = i if refs.H.shape[1] > 1 else 0
+    st = bt.status[i]
+    wk = np.empty((K.WK_SIZE, bt.wr.shape[1]))  # the one heap allocation per vehicle and call
+    v, q = _one(i, bt, pr, wk)
     for k in range(k0, k1):
-        kr = k if refs.shape[0] > 1 else 0
+        kr = k if refs.H.shape[0] > 1 else 0
         nz = noise[k - k0, :, i]
-        _tick_begin(
-            k, refs[kr, ir], H[i], P[i], HIDc[i], Tt[i], Hm[i], Tm[i], S[i], buf[i], veh[i],
-            ctrl[i], gp, nz,
-        )  # fmt: skip
-        if ideal:
-            _ebpbc_wrench_into(ctrl[i], H[i], Tt[i], HIDc[i], W[i])
-        else:
-            _ebpbc_wrench_into(ctrl[i], Hm[i], Tm[i], HIDc[i], W[i])
-        st = _tick_end(
-            k, H[i], P[i], wr[i], acc[i], held[i], contact[i], st, HIDc[i], Tt[i], W[i],
-            ext[i], Y[i], Yr[i], S[i], ST[i], sat_time[i], veh[i], rot[i], alm[i], ctrl[i],
-            env[i], gp, nz, LG[:, i], LR[:, i], wk,
-        )  # fmt: skip
-        if S[i, S_STOP] >= 0:
+        _tick_begin(k, refs.H[kr, ir], refs.tw[kr, ir], v, q, fns, gp, nz)
+        _tick_law(v, q, fns, gp)
+        st = _tick_end(k, i, st, v, q, fns, gp, nz, lg)
+        if v.S[S.stop] >= 0:
             break
     return st
 
 
-def _make_block(loop):
-    """Whole blocks of ticks of the built-in EB-PBC loop, ``loop`` over vehicles
-    (``range`` or ``prange``; a factory for the reason given in
-    :func:`phuav._kernel._make_advance`)."""
+@njit(**JIT)
+def _run_block(span, refs, noise, bt, pr, fns, gp, lg):
+    """Ticks span[0] .. span[1] − 1 of vehicles span[2] .. span[3] − 1.
 
-    def run_block(
-        k0, k1, refs, noise, H, P, wr, acc, held, contact, status, HIDc, Tt, Hm, Tm, W, ext,
-        Y, Yr, S, ST, sat_time, buf, LG, LR, veh, rot, alm, ctrl, env, gp,
-    ):  # fmt: skip
-        for i0 in loop(H.shape[0]):
-            i = np.int64(i0)  # prange's index may be unsigned
-            if S[i, S_STOP] >= 0:
-                continue
-            wk = np.empty((K.WK_SIZE, wr.shape[1]))
-            status[i] = _run_vehicle(
-                i, k0, k1, refs, noise, H, P, wr, acc, held, contact, status, HIDc, Tt, Hm, Tm,
-                W, ext, Y, Yr, S, ST, sat_time, buf, LG, LR, veh, rot, alm, ctrl, env, gp, wk,
-            )  # fmt: skip
-
-    return run_block
+    Compiled without the GIL (``nogil``): :func:`run_block_parallel` runs it
+    on several threads at once, each on its own vehicles.  (numba's
+    ``prange`` cannot take the controller's function pointers.)"""
+    k0, k1, i0, i1 = span
+    for i in range(i0, i1):
+        if bt.S[i, S.stop] >= 0:
+            continue
+        bt.status[i] = _run_vehicle(i, k0, k1, refs, noise, bt, pr, fns, gp, lg)
 
 
-def _make_begin(loop):
-    """:func:`_tick_begin` of tick k for every running vehicle."""
-
-    def begin(k, b, refs, noise, H, P, HIDc, Tt, Hm, Tm, S, buf, veh, ctrl, gp):
-        for i0 in loop(H.shape[0]):
-            i = np.int64(i0)  # prange's index may be unsigned
-            if S[i, S_STOP] >= 0:
-                continue
-            _tick_begin(
-                k, refs[0, i if refs.shape[1] > 1 else 0], H[i], P[i], HIDc[i], Tt[i], Hm[i],
-                Tm[i], S[i], buf[i], veh[i], ctrl[i], gp, noise[b, :, i],
-            )  # fmt: skip
-
-    return begin
+def run_block_serial(k0, k1, refs, noise, bt, pr, fns, gp, lg):
+    """Ticks k0 .. k1 − 1 of every running vehicle, on this thread."""
+    _run_block((k0, k1, 0, bt.H.shape[0]), refs, noise, bt, pr, fns, gp, lg)
 
 
-def _make_end(loop):
+_POOL = None
+
+
+def _pool():
+    global _POOL
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(thread_name_prefix="phuav-loop")
+    return _POOL
+
+
+def run_block_parallel(k0, k1, refs, noise, bt, pr, fns, gp, lg):
+    """Ticks k0 .. k1 − 1 of every running vehicle, the vehicles split over
+    ``numba.get_num_threads()`` threads (contiguous slices, one call each)."""
+    import numba
+
+    N = bt.H.shape[0]
+    n = max(1, min(numba.get_num_threads(), N))
+    if n == 1:
+        run_block_serial(k0, k1, refs, noise, bt, pr, fns, gp, lg)
+        return
+    cuts = [N * j // n for j in range(n + 1)]
+    jobs = [
+        _pool().submit(_run_block, (k0, k1, a, b), refs, noise, bt, pr, fns, gp, lg)
+        for a, b in zip(cuts[:-1], cuts[1:])
+    ]
+    for job in jobs:
+        job.result()
+
+
+@njit(**JIT)
+def begin_serial(k, b, refs, noise, bt, pr, fns, gp):
+    """:func:`_tick_begin` of tick k for every running vehicle (``b``: the
+    tick's row of the block's noise; ``refs`` the tick's set-points)."""
+    for i in range(bt.H.shape[0]):
+        if bt.S[i, S.stop] >= 0:
+            continue
+        v, q = _one(i, bt, pr, bt.Yr[i])  # no physics here: any 2-D array for wk
+        ir = i if refs.H.shape[1] > 1 else 0
+        _tick_begin(k, refs.H[0, ir], refs.tw[0, ir], v, q, fns, gp, noise[b, :, i])
+
+
+@njit(**JIT)
+def law_serial(bt, pr, fns, gp):
+    """:func:`_tick_law` for every running vehicle (a compiled controller between
+    Python steps: a reference given as a function of time, a Python environment)."""
+    for i in range(bt.H.shape[0]):
+        if bt.S[i, S.stop] >= 0:
+            continue
+        v, q = _one(i, bt, pr, bt.Yr[i])
+        _tick_law(v, q, fns, gp)
+
+
+@njit(**JIT)
+def end_serial(k, b, noise, bt, pr, fns, gp, lg):
     """:func:`_tick_end` of tick k for every running vehicle."""
-
-    def end(
-        k, b, noise, H, P, wr, acc, held, contact, status, HIDc, Tt, W, ext, Y, Yr, S, ST,
-        sat_time, LG, LR, veh, rot, alm, ctrl, env, gp,
-    ):  # fmt: skip
-        for i0 in loop(H.shape[0]):
-            i = np.int64(i0)  # prange's index may be unsigned
-            if S[i, S_STOP] >= 0:
-                continue
-            wk = np.empty((K.WK_SIZE, wr.shape[1]))
-            status[i] = _tick_end(
-                k, H[i], P[i], wr[i], acc[i], held[i], contact[i], status[i], HIDc[i], Tt[i],
-                W[i], ext[i], Y[i], Yr[i], S[i], ST[i], sat_time[i], veh[i], rot[i], alm[i],
-                ctrl[i], env[i], gp, noise[b, :, i], LG[:, i], LR[:, i], wk,
-            )  # fmt: skip
-
-    return end
-
-
-run_block_serial = njit(**JIT)(_make_block(range))
-run_block_parallel = njit(parallel=True, **JIT)(_make_block(prange))
-begin_serial = njit(**JIT)(_make_begin(range))
-begin_parallel = njit(parallel=True, **JIT)(_make_begin(prange))
-end_serial = njit(**JIT)(_make_end(range))
-end_parallel = njit(parallel=True, **JIT)(_make_end(prange))
+    for i in range(bt.H.shape[0]):
+        if bt.S[i, S.stop] >= 0:
+            continue
+        wk = np.empty((K.WK_SIZE, bt.wr.shape[1]))
+        v, q = _one(i, bt, pr, wk)
+        bt.status[i] = _tick_end(k, i, bt.status[i], v, q, fns, gp, noise[b, :, i], lg)

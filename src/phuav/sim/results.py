@@ -5,6 +5,8 @@ from __future__ import annotations
 import enum
 import json
 import math
+import re
+from collections import namedtuple
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -12,14 +14,24 @@ import numpy as np
 from numba import njit
 
 from phuav._jit import JIT, core, local
-from phuav.control.ebpbc import C_HCS
+from phuav._layout import Layout
 from phuav.lie import se3
 from phuav.lie.se3 import _so3_log_into
 from phuav.model.dynamics import _twist_into
+from phuav.model.environment import E, _gap
 from phuav.model.vehicle import per_vehicle
 from phuav.sim import kernel as K
 
-__all__ = ["Result", "RunStats", "Status", "derive_energies", "energy_constants"]
+__all__ = [
+    "Result",
+    "RunStats",
+    "Status",
+    "LOG_COLUMNS",
+    "column_names",
+    "describe_column",
+    "derive_energies",
+    "energy_constants",
+]
 
 
 class Status(enum.Enum):
@@ -35,6 +47,120 @@ _STATUS = {
     K.ST_NONFINITE: Status.DIVERGED_NONFINITE,
     K.ST_UNBOUNDED: Status.DIVERGED_UNBOUNDED,
 }
+
+
+@dataclass(frozen=True)
+class Column:
+    """One declared column (or family of columns) of ``log.csv``.
+
+    ``name`` may hold ``{k}`` (one column per rotor, k = 1 … n), ``{name}``
+    (one per entry of the controller's state) or ``{axis}`` (one per entry of
+    ``axes``)."""
+
+    name: str
+    unit: str
+    doc: str
+    axes: tuple[str, ...] = ()
+
+    def names(self, n_rotors: int, state: tuple[str, ...] = ()) -> list[str]:
+        if "{k}" in self.name:
+            return [self.name.format(k=k + 1) for k in range(n_rotors)]
+        if "{name}" in self.name:
+            return [self.name.format(name=s) for s in state]
+        if "{axis}" in self.name:
+            return [self.name.format(axis=a) for a in self.axes]
+        return [self.name]
+
+    @property
+    def pattern(self) -> str:
+        """A regular expression matching this column's names."""
+        alts = "|".join(map(re.escape, self.axes)) or "x"
+        parts = re.split(r"(\{k\}|\{name\}|\{axis\})", self.name)
+        sub = {"{k}": r"\d+", "{name}": r"\w+", "{axis}": f"(?:{alts})"}
+        return "".join(sub.get(s, re.escape(s)) for s in parts)
+
+
+_W = ("tau_x", "tau_y", "tau_z", "f_x", "f_y", "f_z")
+#: Every column of ``log.csv`` (and of :meth:`Result.columns`), in order: the one
+#: declaration behind the CSV header, the units in ``metadata.json`` and the
+#: report's legend.  ``energy``/``H_p``/``balance`` appear only with a controller
+#: that declares its energy.
+LOG_COLUMNS = (
+    Column("t", "s", "time"),
+    Column("{axis}", "m", "position of the centre of mass Ψ_B in the inertial frame Ψ_I",
+           ("x", "y", "z")),
+    Column("{axis}", "deg", "attitude of Ψ_B, roll-pitch-yaw (ZYX) angles",
+           ("roll", "pitch", "yaw")),
+    Column("{axis}", "m/s", "linear velocity of the centre of mass in Ψ_I", ("vx", "vy", "vz")),
+    Column("{axis}", "rad/s", "angular velocity in the body frame Ψ_B", ("wx", "wy", "wz")),
+    Column("{axis}_cs", "m", "position of the centre of stiffness Ψ_CS (the tip in interaction)",
+           ("x", "y", "z")),
+    Column("{axis}_d", "m", "desired position (set-point) of the centre of stiffness Ψ_CS",
+           ("x", "y", "z")),
+    Column("{axis}_d", "deg", "desired attitude (set-point), roll-pitch-yaw",
+           ("roll", "pitch", "yaw")),
+    Column("lambda_{k}", "N", "actual thrust of rotor k, after the motor lag"),
+    Column("lambda_cmd_{k}", "N", "commanded thrust of rotor k"),
+    Column("pwm_{k}", "%", "commanded PWM of rotor k"),
+    Column("sat_low_{k}", "flag", "1 while rotor k is held at its lower (idle) thrust limit"),
+    Column("W_des_{axis}", "N m, N", "desired wrench of the controller in Ψ_B", _W),
+    Column("W_act_{axis}", "N m, N", "wrench the rotors actually produce in Ψ_B", _W),
+    Column("dW_c_{axis}", "N m, N",
+           "ΔW_c = achieved − desired wrench, the actuation mismatch (Remark 3)", _W),
+    Column("force_normal", "N", "true normal contact force of the wall on the tip"),
+    Column("force_measured", "N", "normal force read by the wall's force/torque sensor"),
+    Column("sensor_{axis}", "N m, N",
+           "the wall sensor's 6-axis reading: wrench of the tip on the wall at the wall's point, "
+           "Ψ_I axes, with its noise, bias and filter", ("tx", "ty", "tz", "fx", "fy", "fz")),
+    Column("energy", "J", "closed-loop energy H_cl = kinetic + controller potential "
+           "+ (m − m̂) g z"),
+    Column("H_p", "J", "potential energy of the controller (the EB-PBC's spring H_p (33))"),
+    Column("E_kin", "J", "kinetic energy of the vehicle"),
+    Column("V_wall", "J", "elastic energy stored in the wall"),
+    Column("E_damp", "J", "energy dissipated by the controller's damping (∫ Tᵀ K_d T dt for "
+           "the EB-PBC)"),
+    Column("E_mismatch", "J", "∫ Tᵀ (W_act − W_cl) dt: work of the difference between the "
+           "rotors' wrench and the continuous law at the true state (ΔW_c from saturation, "
+           "hold, motor lag, sensing)"),
+    Column("E_saturation", "J", "∫ Tᵀ ΔW_c dt: the part of E_mismatch due to the allocation's "
+           "clipping"),
+    Column("E_contact", "J", "energy dissipated by the contact (damping and friction)"),
+    Column("E_wind", "J", "work done by the wind"),
+    Column("E_ext", "J", "work done by other external wrenches"),
+    Column("E_ref", "J", "energy injected by moving the set-point (or the controller's state)"),
+    Column("ctrl_{name}", "", "the controller's own state, entry {name}"),
+    Column("balance", "J", "closed-loop energy-balance residual (zero up to integration error)"),
+    Column("balance_phys", "J", "physical energy-balance residual (kinetic + gravity, "
+           "actuators)"),
+)  # fmt: skip
+
+
+def column_names(n_rotors: int, state=(), with_energy: bool = True) -> list[str]:
+    """The names of the columns of ``log.csv``, in order (see :data:`LOG_COLUMNS`)."""
+    out = []
+    for c in LOG_COLUMNS:
+        if not with_energy and c.name in ("energy", "H_p", "balance"):
+            continue
+        out.extend(c.names(n_rotors, tuple(state)))
+    return out
+
+
+def column_units(n_rotors: int, state=(), with_energy: bool = True) -> dict[str, str]:
+    """Each column's unit, by name."""
+    return {
+        n: c.unit
+        for c in LOG_COLUMNS
+        for n in c.names(n_rotors, tuple(state))
+        if with_energy or c.name not in ("energy", "H_p", "balance")
+    }
+
+
+def describe_column(name: str) -> tuple[str, str] | None:
+    """(meaning, unit) of a column name, or None if none is declared."""
+    for c in LOG_COLUMNS:
+        if re.fullmatch(c.pattern, name):
+            return c.doc, c.unit
+    return None
 
 
 @dataclass
@@ -169,17 +295,29 @@ class Result:
         cols["E_kin"] = s["E_kin"][:, i]
         cols["V_wall"] = s["V_wall"][:, i]
         acc = s["acc"][:, i]
-        cols["E_damp"] = acc[:, K.ACC_DAMP]
-        cols["E_mismatch"] = acc[:, K.ACC_MISM]
-        cols["E_saturation"] = acc[:, K.ACC_SAT]
-        cols["E_contact"] = acc[:, K.ACC_CDISS]
-        cols["E_wind"] = acc[:, K.ACC_WIND]
-        cols["E_ext"] = acc[:, K.ACC_EXT]
+        cols["E_damp"] = acc[:, K.A.E_damp]
+        cols["E_mismatch"] = acc[:, K.A.E_mismatch]
+        cols["E_saturation"] = acc[:, K.A.E_saturation]
+        cols["E_contact"] = acc[:, K.A.E_contact]
+        cols["E_wind"] = acc[:, K.A.E_wind]
+        cols["E_ext"] = acc[:, K.A.E_ext]
         cols["E_ref"] = s["E_ref"][:, i]
+        for j, nm in enumerate(self.meta.get("controller_state", ())):
+            cols[f"ctrl_{nm}"] = s["x_ctrl"][:, i, j]
         if "balance" in s:
             cols["balance"] = s["balance"][:, i]
         cols["balance_phys"] = s["balance_phys"][:, i]
+        declared = column_names(n, self.meta.get("controller_state", ()), "H_cl" in s)
+        if list(cols) != declared:  # a column added here must be declared in LOG_COLUMNS
+            raise RuntimeError(
+                f"log columns differ from LOG_COLUMNS: {sorted(set(cols) ^ set(declared))}"
+            )
         return cols
+
+    def units(self, vehicle: int = 0) -> dict[str, str]:
+        """The unit of each column of :meth:`columns` (from :data:`LOG_COLUMNS`)."""
+        n = self.series["lam"].shape[-1]
+        return column_units(n, self.meta.get("controller_state", ()), "H_cl" in self.series)
 
     def summary(self, vehicle: int = 0) -> dict:
         """Headline numbers of one vehicle's run (see :class:`RunStats`).
@@ -234,6 +372,7 @@ class Result:
             savemat(d / "log.mat", data, do_compression=True)
         meta = dict(self.meta)
         meta.update(
+            columns=self.units(vehicle),
             phuav_version=__version__,
             scenario=scenario if scenario is not None else self.meta.get("scenario"),
             summary=self.summary(vehicle),
@@ -268,43 +407,59 @@ def _json_default(o):
     return str(o)
 
 
-def energy_constants(veh, env, ctrl, m_hat, has_ctrl) -> dict:
+def energy_constants(veh, env, m_hat, has_energy, H_B_CS) -> dict:
     """Per-vehicle constants of :func:`derive_energies`: the kernel's packed
-    vehicle rows (N, V_SIZE, gravity included), environment rows (N, E_SIZE),
-    controller rows (N, C_SIZE) and the controller's mass m̂ (N,)."""
+    VEHICLE rows (N, ·, gravity included), ENV rows (N, ·), the controller's
+    gravity-compensation mass m̂ (N,) and its centre of stiffness (N, 4, 4)."""
     return {
         "veh": veh,
         "env": env,
         "m_hat": np.zeros(len(veh)) if m_hat is None else np.asarray(m_hat, dtype=np.float64),
-        "has_ctrl": bool(has_ctrl),
-        "H_B_CS": ctrl[:, C_HCS : C_HCS + 16].reshape(-1, 4, 4) if has_ctrl else None,
+        "has_ctrl": bool(has_energy),
+        "H_B_CS": H_B_CS,
     }
 
 
-#: Columns of :func:`_energy_terms`'s output.
-EN_KIN, EN_PHYS, EN_WALL, EN_BALP, EN_HCL, EN_BAL = range(6)
+#: What :func:`_energy_terms` needs of the controller: E_ref, its potential V_c
+#: (``Hp``), its gravity-compensation mass m̂, and whether it declared its energy.
+EnergyInputs = namedtuple("EnergyInputs", ["E_ref", "Hp", "m_hat", "energy"])
+
+
+#: The output of :func:`_energy_terms` (J).
+ENERGY = Layout(
+    "energy",
+    [
+        ("E_kin", 1, "J", "½ Pᵀ I⁻¹ P"),
+        ("H_phys", 1, "J", "the Hamiltonian (14)"),
+        ("V_wall", 1, "J", "½ k d² stored in the wall"),
+        ("balance_phys", 1, "J", "physical balance (raw)"),
+        ("H_cl", 1, "J", "closed-loop energy"),
+        ("balance", 1, "J", "closed-loop balance (raw)"),
+    ],
+)
+EN = ENERGY.idx
+ENERGY_SIZE = ENERGY.size
 
 
 @core
-def _energy_terms(H, P, acc, E_ref, Hp, veh, env, m_hat, has_ctrl, out):
+def _energy_terms(H, P, acc, veh, env, c, out):
     """The energies of one vehicle at one instant (J), into ``out`` (6,).
 
     E_kin = ½ Pᵀ I⁻¹ P and H_phys = E_kin + m g z, the Hamiltonian (14);
     V_wall = ½ k max(d, 0)²; the physical balance H_phys − E_act − E_wind −
-    E_ext + E_wall_work (the port (15)–(16)); with an EB-PBC controller
-    (potential ``Hp`` (33), mass m̂) H_cl = E_kin + H_p + (m − m̂) g z (20) and
+    E_ext + E_wall_work (the port (15)–(16)); with a controller that declares
+    its energy (``c``, :data:`EnergyInputs`: potential V_c, H_p (33) for the
+    EB-PBC, and mass m̂) H_cl = E_kin + V_c + (m − m̂) g z (20) and
     the closed-loop balance H_cl + V_wall + E_damp + E_contact − E_wind −
     E_mismatch − E_ext − E_ref, i.e. (51) and (54) integrated with the ports of
     Remark 3 (see :mod:`phuav.simulator`).  Both balances are raw: the caller
     subtracts their values at t = 0.
     """
     Jinv = local((3, 3))
-    for a in range(3):
-        for b in range(3):
-            Jinv[a, b] = veh[K.V_JINV + 3 * a + b]
+    K._jinv(veh, Jinv)
     T = local(6)
-    m = veh[K.V_M]
-    g = veh[K.V_G]
+    m = veh[K.V.m]
+    g = veh[K.V.g]
     _twist_into(Jinv, m, P, T)
     ek = 0.0
     for a in range(6):
@@ -313,40 +468,39 @@ def _energy_terms(H, P, acc, E_ref, Hp, veh, env, m_hat, has_ctrl, out):
     z = H[2, 3]
     hphys = ek + m * g * z
     V = 0.0
-    if env[K.E_WALL] > 0.5:
-        d = K._gap(env, H, veh[K.V_RE : K.V_RE + 3])
+    if env[E.wall] > 0.5:
+        d = _gap(env, H, veh[K.V.r_E : K.V.r_E + 3])
         if d > 0.0:
-            V = 0.5 * env[K.E_WK] * d * d
-    out[EN_KIN] = ek
-    out[EN_PHYS] = hphys
-    out[EN_WALL] = V
-    out[EN_BALP] = hphys - acc[K.ACC_ACT] - acc[K.ACC_WIND] - acc[K.ACC_EXT] + acc[K.ACC_CWORK]
-    if has_ctrl:
-        hcl = ek + Hp + (m - m_hat) * g * z
-        out[EN_HCL] = hcl
-        out[EN_BAL] = (
+            V = 0.5 * env[E.k] * d * d
+    out[EN.E_kin] = ek
+    out[EN.H_phys] = hphys
+    out[EN.V_wall] = V
+    A = K.A
+    out[EN.balance_phys] = hphys - acc[A.E_act] - acc[A.E_wind] - acc[A.E_ext] + acc[A.E_wall_work]
+    if c.energy:
+        hcl = ek + c.Hp + (m - c.m_hat) * g * z
+        out[EN.H_cl] = hcl
+        out[EN.balance] = (
             hcl
             + V
-            + acc[K.ACC_DAMP]
-            + acc[K.ACC_CDISS]
-            - acc[K.ACC_WIND]
-            - acc[K.ACC_MISM]
-            - acc[K.ACC_EXT]
-            - E_ref
+            + acc[A.E_damp]
+            + acc[A.E_contact]
+            - acc[A.E_wind]
+            - acc[A.E_mismatch]
+            - acc[A.E_ext]
+            - c.E_ref
         )
     else:
-        out[EN_HCL] = np.nan
-        out[EN_BAL] = np.nan
+        out[EN.H_cl] = np.nan
+        out[EN.balance] = np.nan
 
 
 @njit(**JIT)
 def _energies_series(H, P, acc, E_ref, Hp, veh, env, m_hat, has_ctrl, out):
     for k in range(H.shape[0]):
         for i in range(H.shape[1]):
-            _energy_terms(
-                H[k, i], P[k, i], acc[k, i], E_ref[k, i], Hp[k, i], veh[i], env[i], m_hat[i],
-                has_ctrl, out[k, i],
-            )  # fmt: skip
+            c = EnergyInputs(E_ref[k, i], Hp[k, i], m_hat[i], has_ctrl)
+            _energy_terms(H[k, i], P[k, i], acc[k, i], veh[i], env[i], c, out[k, i])
 
 
 def derive_energies(s, c, potential, balance0=None) -> dict:
@@ -361,7 +515,7 @@ def derive_energies(s, c, potential, balance0=None) -> dict:
     Kn = H.shape[:2]
     has = c["has_ctrl"] and potential is not None
     Hp = np.ascontiguousarray(np.broadcast_to(potential, Kn)) if has else np.zeros(Kn)
-    e = np.empty(Kn + (6,))
+    e = np.empty(Kn + (ENERGY.size,))
     _energies_series(
         H,
         np.ascontiguousarray(s["P"]),
@@ -374,14 +528,14 @@ def derive_energies(s, c, potential, balance0=None) -> dict:
         has,
         e,
     )
-    out = {"E_kin": e[..., EN_KIN], "H_phys": e[..., EN_PHYS], "V_wall": e[..., EN_WALL]}
+    out = {"E_kin": e[..., EN.E_kin], "H_phys": e[..., EN.H_phys], "V_wall": e[..., EN.V_wall]}
     b0 = balance0 or {}
-    bp = e[..., EN_BALP]
+    bp = e[..., EN.balance_phys]
     out["balance_phys"] = bp - b0.get("balance_phys", bp[:1])
     if has:
         out["H_p"] = Hp
-        out["H_cl"] = e[..., EN_HCL]
-        b = e[..., EN_BAL]
+        out["H_cl"] = e[..., EN.H_cl]
+        b = e[..., EN.balance]
         out["balance"] = b - b0.get("balance", b[:1])
     if c["H_B_CS"] is not None:
         # the set-point is that of the centre of stiffness (the tip in interaction)
@@ -389,22 +543,25 @@ def derive_energies(s, c, potential, balance0=None) -> dict:
     return out
 
 
-#: Columns of a :class:`RunStats` row.
-(
-    ST_MAXPOS,
-    ST_FINPOS,
-    ST_MAXATT,
-    ST_FINATT,
-    ST_MAXF,
-    ST_FINF,
-    ST_LASTBAD,
-    ST_FINBAD,
-    ST_ANYBAD,
-    ST_MAXBAL,
-    ST_MAXHCL,
-    ST_TLAST,
-) = range(12)
-ST_SIZE = 12
+#: A :class:`RunStats` row, one per vehicle.
+STATS = Layout(
+    "stats",
+    [
+        ("max_pos", 1, "m", "largest position error"),
+        ("fin_pos", 1, "m", "last position error"),
+        ("max_att", 1, "deg", "largest attitude error"),
+        ("fin_att", 1, "deg", "last attitude error"),
+        ("max_force", 1, "N", "largest normal contact force"),
+        ("fin_force", 1, "N", "last normal contact force"),
+        ("last_bad", 1, "s", "last time an error was beyond the tolerances"),
+        ("fin_bad", 1, "flag", "the last sample was beyond them"),
+        ("any_bad", 1, "flag", "some sample was beyond them"),
+        ("max_bal", 1, "J", "largest |closed-loop balance residual|"),
+        ("max_hcl", 1, "J", "largest |H_cl|"),
+        ("t_last", 1, "s", "time of the last sample"),
+    ],
+)
+ST = STATS.idx
 POS_TOL = 0.05
 ATT_TOL_DEG = 2.0
 
@@ -437,28 +594,28 @@ def _stats_update(st, sat_time, t, H_CS, HID, force, sat_lo, sat_hi, w, has_bal,
     r = local(3)
     _so3_log_into(Re, r)
     e_att = math.degrees(math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]))
-    st[ST_MAXPOS] = _nanmax(st[ST_MAXPOS], e_pos)
-    st[ST_MAXATT] = _nanmax(st[ST_MAXATT], e_att)
-    st[ST_MAXF] = _nanmax(st[ST_MAXF], force)
-    st[ST_FINPOS] = e_pos
-    st[ST_FINATT] = e_att
-    st[ST_FINF] = force
+    st[ST.max_pos] = _nanmax(st[ST.max_pos], e_pos)
+    st[ST.max_att] = _nanmax(st[ST.max_att], e_att)
+    st[ST.max_force] = _nanmax(st[ST.max_force], force)
+    st[ST.fin_pos] = e_pos
+    st[ST.fin_att] = e_att
+    st[ST.fin_force] = force
     for k in range(sat_time.shape[0]):
         if sat_lo[k] > 0.5 or sat_hi[k] > 0.5:
             sat_time[k] += w
     bad = e_pos > POS_TOL or e_att > ATT_TOL_DEG
     if bad:
-        st[ST_LASTBAD] = max(st[ST_LASTBAD], t)
-        st[ST_ANYBAD] = 1.0
-    st[ST_FINBAD] = 1.0 if bad else 0.0
-    st[ST_TLAST] = t
+        st[ST.last_bad] = max(st[ST.last_bad], t)
+        st[ST.any_bad] = 1.0
+    st[ST.fin_bad] = 1.0 if bad else 0.0
+    st[ST.t_last] = t
     if has_bal:
         b = abs(bal)
-        if not (st[ST_MAXBAL] >= b):  # NaN (no sample yet) or smaller
-            st[ST_MAXBAL] = b
+        if not (st[ST.max_bal] >= b):  # NaN (no sample yet) or smaller
+            st[ST.max_bal] = b
         h = abs(Hcl)
-        if not (st[ST_MAXHCL] >= h):
-            st[ST_MAXHCL] = h
+        if not (st[ST.max_hcl] >= h):
+            st[ST.max_hcl] = h
 
 
 class RunStats:
@@ -473,35 +630,35 @@ class RunStats:
     ATT_TOL_DEG = ATT_TOL_DEG
 
     def __init__(self, n: int, n_rotors: int, dt: float = np.nan):
-        self.rows = np.zeros((n, ST_SIZE))
-        self.rows[:, ST_LASTBAD] = -np.inf
-        self.rows[:, ST_MAXBAL] = np.nan
-        self.rows[:, ST_MAXHCL] = np.nan
+        self.rows = np.zeros((n, STATS.size))
+        self.rows[:, ST.last_bad] = -np.inf
+        self.rows[:, ST.max_bal] = np.nan
+        self.rows[:, ST.max_hcl] = np.nan
         self.sat_time = np.zeros((n, n_rotors))
         self.dt = dt
 
     def settling_time(self, i: int) -> float:
         r = self.rows[i]
-        if not r[ST_ANYBAD]:
+        if not r[ST.any_bad]:
             return 0.0
-        if r[ST_FINBAD]:
+        if r[ST.fin_bad]:
             return float("nan")
-        return float(r[ST_LASTBAD] + self.dt)
+        return float(r[ST.last_bad] + self.dt)
 
     def summary(self, i: int, reason: str) -> dict:
         r = self.rows[i]
         out = {
             "reason": reason,
             "settling_time_s": self.settling_time(i),
-            "max_position_error_m": float(r[ST_MAXPOS]),
-            "final_position_error_m": float(r[ST_FINPOS]),
-            "max_attitude_error_deg": float(r[ST_MAXATT]),
-            "final_attitude_error_deg": float(r[ST_FINATT]),
-            "max_force_normal_N": float(r[ST_MAXF]),
-            "final_force_normal_N": float(r[ST_FINF]),
+            "max_position_error_m": float(r[ST.max_pos]),
+            "final_position_error_m": float(r[ST.fin_pos]),
+            "max_attitude_error_deg": float(r[ST.max_att]),
+            "final_attitude_error_deg": float(r[ST.fin_att]),
+            "max_force_normal_N": float(r[ST.max_force]),
+            "final_force_normal_N": float(r[ST.fin_force]),
             "time_saturated_s": [float(x) for x in self.sat_time[i]],
         }
-        if np.isfinite(r[ST_MAXBAL]):
-            out["energy_balance_residual_J"] = float(r[ST_MAXBAL])
-            out["energy_balance_relative"] = float(r[ST_MAXBAL]) / max(1.0, float(r[ST_MAXHCL]))
+        if np.isfinite(r[ST.max_bal]):
+            out["energy_balance_residual_J"] = float(r[ST.max_bal])
+            out["energy_balance_relative"] = float(r[ST.max_bal]) / max(1.0, float(r[ST.max_hcl]))
         return out

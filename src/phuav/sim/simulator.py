@@ -4,29 +4,33 @@ A run alternates, at the controller rate (default 100 Hz, zero-order hold):
 
 1. the estimator turns the true state into what the controller sees
    (:mod:`phuav.sensing`);
-2. the controller returns the desired body wrench W_des (any object with
-   ``wrench(H_IB, T_B, H_ID) -> (N, 6)``, the controller protocol);
+2. the controller returns the desired body wrench W_des and its next state
+   (the interface of :mod:`phuav.control.interface`: compiled functions, or
+   a Python object);
 3. the allocation clips ``λ = M⁺ W_des`` to the thrust limits and reports
    ΔW_c (Remark 3); rotor speed commands ``√(λ/k_f)`` are held;
 4. the compiled kernel advances the physics by whole RKMK4 steps (default
    1 ms) with motor lag, the wall and the wind at every stage.
 
-All of a tick but the controller is compiled (:mod:`phuav._loop`).  With the
-built-in :class:`EBPBC`, a set-point known in advance (a pose or a
-:class:`~phuav.reference.Schedule`) and no Python environment, the whole loop
-runs compiled, a block of ticks per call, vehicles in parallel; any other
-controller (or a reference given as a function of time, or an
-``Environment(external=...)``) is called from Python at every tick between
-the same compiled halves of the tick, so both give the same numbers.
+The loop is compiled (:mod:`phuav.sim.loop`).  With a compiled controller
+(EB-PBC, SplitPD or a user's, :mod:`phuav.control.interface`), a set-point
+known in advance (a pose or a :class:`~phuav.model.reference.Schedule`) and
+no Python environment, the whole loop runs compiled, a block of ticks per
+call, vehicles in parallel.  A Python controller, a reference given as a
+function of time or an ``Environment(external=...)`` is called from Python at
+every tick between the same compiled parts of the tick, so both give the
+same numbers.
 
-With ``ideal=True`` the EB-PBC law is evaluated inside the kernel at every
-integrator stage on the true state: no hold, no motor lag, no limits.
+With ``ideal=True`` the controller's compiled law is evaluated inside the
+kernel at every integrator stage on the true state: no hold, no motor lag, no
+limits.
 
 The vehicles of a batch are independent: one whose state diverges stops at
 the tick that finds it (its statistics and log end there, later log rows
 repeat its last one), and the run ends when every vehicle has stopped.
 
-Energy bookkeeping (J), checked by the tests: for an EB-PBC controller ::
+Energy bookkeeping (J), checked by the tests: for a controller that declares
+its potential and dissipation (EB-PBC, SplitPD with isotropic attitude gain) ::
 
     H_cl + V_wall + E_damp + E_contact − E_wind − E_mismatch − E_ext − E_ref = const
 
@@ -48,11 +52,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from phuav.control.ebpbc import C_M, C_SIZE, EBPBC, _g_wrench
+from phuav.control.interface import (
+    CONTROLLER_INPUT,
+    ControllerSpec,
+    PythonController,
+    compile_controller,
+    controller_spec,
+)
 from phuav.lie import se3
-from phuav.model.environment import Environment, GustState, SensorState
+from phuav.model.environment import CONTACT_SIZE, E_SIZE, Environment, GustState, SensorState
 from phuav.model.reference import Schedule
-from phuav.model.sensing import Estimator, Sensing, Timing
+from phuav.model.sensing import PAST, Estimator, Sensing, Timing
 from phuav.model.vehicle import Multirotor, allocation_rows, per_vehicle
 from phuav.sim import kernel as K
 from phuav.sim import loop as L
@@ -63,32 +73,54 @@ __all__ = ["Simulator", "simulate_closed_loop"]
 Reference = Callable[[float], np.ndarray]
 
 
-def _stack_vehicles(vehicles: Sequence[Multirotor]):
-    n = {v.n_rotors for v in {id(v): v for v in vehicles}.values()}
-    if len(n) != 1:
-        raise ValueError(
-            f"all vehicles of a batch must have the same number of rotors; got {sorted(n)}"
-        )
-    nr = n.pop()
+def _null_wrench(inp, p, x, W):
+    for i in range(6):
+        W[i] = 0.0
 
-    def veh_row(v):
-        row = np.zeros(K.V_SIZE)
-        row[K.V_M] = v.mass
-        row[K.V_JINV : K.V_JINV + 9] = np.linalg.inv(v.J).ravel()
-        r_E = v.H_B_E[:3, 3]
-        row[K.V_RE : K.V_RE + 3] = r_E
-        # effective mass of the tip for tangential pushes: 1/m + |r_E|²/J_min
-        row[K.V_MEFF] = 1.0 / (1.0 / v.mass + r_E @ r_E / np.linalg.eigvalsh(v.J)[0])
-        return row
 
-    def rot_rows(v):
-        r = np.zeros((nr, K.R_SIZE))
-        r[:, K.R_COL : K.R_COL + 6] = v.allocation_matrix.T
-        r[:, K.R_KF] = v.k_f
-        r[:, K.R_TAU] = v.tau_m
-        return r
+_NULL = None
 
-    return per_vehicle(vehicles, veh_row), per_vehicle(vehicles, rot_rows)
+
+def _null_functions():
+    """The function tuple a Python controller's loop carries (never called)."""
+    global _NULL
+    if _NULL is None:
+        _NULL = compile_controller(_null_wrench)
+    return _NULL
+
+
+def _controller_specs(controller, N):
+    """(specs, None) for compiled controllers (one per vehicle), or (None, PythonController)."""
+    if isinstance(controller, (list, tuple)):
+        cs = list(controller)
+        if len(cs) == 1:
+            cs = cs * N
+        if len(cs) != N:
+            raise ValueError(f"got {len(cs)} controllers for a batch of {N} vehicles")
+        specs = [controller_spec(c) for c in cs]
+        if any(s is None for s in specs):
+            raise ValueError(
+                "a controller list must hold one compiled controller per vehicle (EBPBC, "
+                "SplitPD, a ControllerSpec); a Python controller is given once, batched"
+            )
+        first = specs[0]
+        for s in specs[1:]:
+            if s.functions is not first.functions:
+                raise ValueError(
+                    "the controllers of a batch must be of one kind (the same compiled "
+                    f"functions); got {first.name!r} and {s.name!r}"
+                )
+            if s.params.shape != first.params.shape or s.n_state != first.n_state:
+                raise ValueError(
+                    "the controllers of a batch must have parameters and states of one size; "
+                    f"got {first.params.size}/{s.params.size} parameters and "
+                    f"{first.n_state}/{s.n_state} states"
+                )
+        return specs, None
+    spec = controller_spec(controller)
+    if spec is not None:
+        return [spec] * N, None
+    return None, PythonController(controller)
 
 
 @dataclass
@@ -98,19 +130,23 @@ class Simulator:
     Parameters
     ----------
     vehicle : a :class:`Multirotor`, or a sequence of them (a batch; same rotor count).
-    controller : :class:`EBPBC`, a sequence of them (one per vehicle), or any
-        object with ``wrench(H_IB, T_B, H_ID) -> (N, 6)``.
+    controller : a compiled controller (:class:`~phuav.control.ebpbc.EBPBC`,
+        :class:`~phuav.control.splitpd.SplitPD`, a
+        :class:`~phuav.control.interface.ControllerSpec` or an object with
+        ``compiled()``), a sequence of them of one kind (one per vehicle), or a
+        Python controller: an object with ``control(inp, x) -> (W, x_next)`` or
+        ``wrench(H_IB, T_B, H_ID) -> (N, 6)``, called once per tick for the batch.
     reference : the desired pose H^I_D, a (4, 4) array or a function of time
         returning (4, 4) or (N, 4, 4).
     environment : wall, wind and user wrench (:class:`Environment`).
     timing, sensing : see :mod:`phuav.sensing`.
-    ideal : evaluate the EB-PBC law continuously with perfect actuation.
+    ideal : evaluate the compiled controller's law continuously, perfect actuation.
     n : batch size when a single vehicle and controller are given.
     allocation_model : the vehicle the flight stack believes it flies (its M
         and thrust limits are used by the allocation), default the vehicle
         itself; a nominal model here and a perturbed ``vehicle`` simulate
         model uncertainty (Remark 3).
-    gravity : m/s², default the EB-PBC controller's g, else 9.81.
+    gravity : m/s², default the controller's ``g`` if it has one, else 9.81.
     seed : seeds every random stream (gusts, sensor noise).
     """
 
@@ -137,24 +173,11 @@ class Simulator:
             raise ValueError(f"got {len(vs)} vehicles for a batch of {N}")
         self.vehicles = vs
         self.N = N
-        if cs is not None:
-            if len(cs) == 1:
-                cs = list(cs) * N
-            if len(cs) != N or not all(isinstance(c, EBPBC) for c in cs):
-                raise ValueError("a controller list must hold one EBPBC per vehicle")
-            self._pbc = list(cs)
-        elif isinstance(self.controller, EBPBC):
-            self._pbc = [self.controller] * N
-        else:
-            if not callable(getattr(self.controller, "wrench", None)):
-                raise TypeError(
-                    "controller must be an EBPBC or have a method wrench(H_IB, T_B, H_ID) -> (N, 6)"
-                )
-            self._pbc = None
-        if self.ideal and self._pbc is None:
+        self._specs, self._python = _controller_specs(self.controller, N)
+        if self.ideal and self._specs is None:
             raise ValueError(
-                "ideal=True evaluates the EB-PBC law inside the compiled integrator; it needs an "
-                "EBPBC controller (other controllers run with the zero-order hold)"
+                "ideal=True evaluates the controller's law inside the compiled integrator; it "
+                "needs a compiled controller (a Python controller runs with the zero-order hold)"
             )
         if not isinstance(self.environment, Environment):
             raise TypeError("environment must be a phuav.Environment")
@@ -166,24 +189,40 @@ class Simulator:
         return np.broadcast_to(r, (self.N, 4, 4))
 
     def _references(self, times: np.ndarray):
-        """Set-points known before the run, (K+1, 1, 4, 4) (one per tick) or
-        (1, 1 or N, 4, 4) (constant); None for a function of time."""
+        """Set-points known before the run as a :class:`~phuav.sim.loop.Refs`: poses
+        (K+1, 1, 4, 4) (one per tick) or (1, 1 or N, 4, 4) (constant), with their
+        twists and rates (·, ·, 12); None for a function of time."""
         r = self.reference
         if isinstance(r, Schedule):
-            return np.ascontiguousarray(np.asarray(r.poses(times), dtype=np.float64)[:, None])
+            H = np.ascontiguousarray(np.asarray(r.poses(times), dtype=np.float64)[:, None])
+            tw = np.ascontiguousarray(r.twists(times)[:, None])
+            return L.Refs(H, tw)
         if callable(r):
             return None
         R = se3.check_pose(np.asarray(r, dtype=np.float64), "reference")
         if R.ndim == 3 and R.shape[0] == 1:
             R = R[0]
         if R.ndim == 2:
-            return np.ascontiguousarray(R[None, None])
+            return L.Refs(np.ascontiguousarray(R[None, None]), np.zeros((1, 1, 12)))
         if R.shape != (self.N, 4, 4):
             raise ValueError(
                 f"reference must be one pose (4, 4) or one per vehicle ({self.N}, 4, 4); "
                 f"got shape {R.shape}"
             )
-        return np.ascontiguousarray(R[None])
+        return L.Refs(np.ascontiguousarray(R[None]), np.zeros((1, self.N, 12)))
+
+    def _reference_at(self, t: float) -> L.Refs:
+        """The set-point of a reference given as a function of time, at t.
+
+        Its twist is its ``twists(t)`` if it has that method (as a Schedule
+        does), else zero: a bare function of time gives a pose only."""
+        r = self.reference
+        H = np.array(np.broadcast_to(self._reference(t), (self.N, 4, 4)), order="C")[None]
+        tw_fn = getattr(r, "twists", None)
+        tw = np.zeros((1, self.N, 12))
+        if callable(tw_fn):
+            tw[:] = np.broadcast_to(np.asarray(tw_fn(t), dtype=np.float64), (self.N, 12))
+        return L.Refs(H, tw)
 
     def run(
         self,
@@ -226,12 +265,11 @@ class Simulator:
         if T0.shape[-1:] != (6,) or not np.all(np.isfinite(T0)):
             raise ValueError(f"T0 must be finite with shape (..., 6); got shape {T0.shape}")
         T0 = np.array(np.broadcast_to(T0, (N, 6)), order="C")
-        veh, rot = _stack_vehicles(self.vehicles)
         if self.gravity is not None:
             g = float(self.gravity)
         else:
-            g = self._pbc[0].g if self._pbc else 9.81
-        veh[:, K.V_G] = g
+            g = float(getattr(self.controller, "g", 9.81))
+        veh, rot = K.pack_vehicles(self.vehicles, g)
         I6 = per_vehicle(self.vehicles, lambda v: v.inertia)
         P = np.ascontiguousarray(np.einsum("nij,nj->ni", I6, T0))
         am = self.vehicles if self.allocation_model is None else [self.allocation_model] * N
@@ -242,10 +280,26 @@ class Simulator:
             per_vehicle(am, lambda v: v.thrust_max),
         )
         nr = rot.shape[1]
-        has_ctrl = self._pbc is not None
-        ctrl = per_vehicle(self._pbc, lambda c: c.params) if has_ctrl else np.zeros((N, C_SIZE))
-        m_hat = ctrl[:, C_M] if has_ctrl else None
-        env = np.broadcast_to(self.environment.params(), (N, K.E_SIZE)).copy()
+        specs, pyc = self._specs, self._python
+        compiled = specs is not None
+        if compiled:
+            fns = specs[0].functions
+            p_ctrl = per_vehicle(specs, lambda s: s.params)
+            x = per_vehicle(specs, lambda s: s.x0)
+            cm = per_vehicle(specs, _meta_row)
+            state_names = specs[0].state_names
+            has_energy = fns.has_energy
+        else:
+            fns = _null_functions()
+            p_ctrl = np.zeros((N, 1))
+            x = np.array(np.broadcast_to(pyc.x0, (N, pyc.x0.size)), order="C")
+            meta = np.zeros(L.CTRL_META.size)
+            meta[L.CTRL_META.slice("H_B_CS")] = pyc.H_B_CS.ravel()
+            cm = np.array(np.broadcast_to(meta, (N, meta.size)), order="C")
+            state_names = pyc.state_names
+            has_energy = False
+        fn_tuple = fns.as_tuple()
+        env = np.broadcast_to(self.environment.params(), (N, E_SIZE)).copy()
         rng = np.random.default_rng(self.seed)
         rng_wind, rng_sense, rng_force = rng.spawn(3)
         gust = GustState(self.environment.wind, N, dt_c, rng_wind)
@@ -254,70 +308,70 @@ class Simulator:
         ext = self.environment.external
         summary_only = record == "summary"
 
-        # the loop's settings (see phuav._loop)
-        gp = np.zeros(L.G_SIZE)
-        gp[L.G_DT_C] = dt_c
-        gp[L.G_H] = tm.physics_dt
-        gp[L.G_NSUB] = tm.substeps
-        gp[L.G_NTICKS] = n_ticks
-        gp[L.G_LOGEVERY] = log_every
-        gp[L.G_SUMMARY] = summary_only
-        gp[L.G_IDEAL] = self.ideal
-        gp[L.G_HASCTRL] = has_ctrl
-        gp[L.G_DELAY] = est.delay
-        gp[L.G_SIG : L.G_SIG + 4] = est.sig
+        # the loop's settings (phuav.sim.loop.SETTINGS)
+        gp = np.zeros(L.SETTINGS.size)
+        G, gs = L.G, L.SETTINGS.slice
+        gp[G.dt_c] = dt_c
+        gp[G.h] = tm.physics_dt
+        gp[G.nsub] = tm.substeps
+        gp[G.nticks] = n_ticks
+        gp[G.log_every] = log_every
+        gp[G.summary] = summary_only
+        gp[G.ideal] = self.ideal
+        gp[G.stage] = compiled
+        gp[G.energy] = has_energy
+        gp[G.delay] = est.delay
+        gp[gs("sig")] = est.sig
         streams = [] if self.ideal else [est]  # the ideal loop measures nothing
-        gp[L.G_NZE : L.G_NZE + 4] = -1.0 if self.ideal else est.slots
+        gp[gs("nz_est")] = -1.0 if self.ideal else est.slots
         ke = 0 if self.ideal else est.n_kinds
-        gp[L.G_WMEAN : L.G_WMEAN + 3] = gust.mean
-        gp[L.G_GA] = gust.a
-        gp[L.G_GB] = gust.b
-        gp[L.G_NZG] = ke if gust.active else -1.0
+        gp[gs("wind_mean")] = gust.mean
+        gp[G.gust_a] = gust.a
+        gp[G.gust_b] = gust.b
+        gp[G.nz_gust] = ke if gust.active else -1.0
         streams.append(gust)
-        gp[L.G_SBIAS : L.G_SBIAS + 6] = fsensor.bias
-        gp[L.G_SSIG : L.G_SSIG + 2] = fsensor.sig
+        gp[gs("sensor_bias")] = fsensor.bias
+        gp[gs("sensor_sig")] = fsensor.sig
         sl = fsensor.slots
-        gp[L.G_NZS : L.G_NZS + 2] = np.where(sl >= 0, sl + ke + gust.n_kinds, -1.0)
-        gp[L.G_SALPHA] = fsensor.alpha
+        gp[gs("nz_sensor")] = np.where(sl >= 0, sl + ke + gust.n_kinds, -1.0)
+        gp[G.sensor_alpha] = fsensor.alpha
+        gp[G.has_ws] = self.environment.wall is not None
         streams.append(fsensor)
         n_kinds = sum(st.n_kinds for st in streams)
 
         # state
-        acc = np.zeros((N, K.ACC_SIZE))
-        held = np.zeros((N, K.HELD_SIZE))
-        status = np.zeros(N, dtype=np.int64)
-        contact = np.zeros((N, 7))
-        wr = np.zeros((N, nr))
-        HIDc = np.zeros((N, 4, 4))
-        Tt = np.zeros((N, 6))
-        Hm = np.zeros((N, 4, 4))
-        Tm = np.zeros((N, 6))
-        W = np.zeros((N, 6))
-        Ext = np.zeros((N, 6))
-        Y = np.zeros((N, L.Y_SIZE))
-        Yr = np.zeros((N, L.YR_SIZE, nr))
-        S = np.zeros((N, L.S_SIZE))
-        S[:, L.S_FAIL] = np.nan
-        S[:, L.S_STOP] = -1.0
-        S[:, L.S_LOGK] = -1.0
-        S[:, L.S_GU : L.S_GU + 3] = gust.u
+        S = np.zeros((N, L.STATE.size))
+        S[:, L.S.fail] = np.nan
+        S[:, L.S.stop] = -1.0
+        S[:, L.S.log_k] = -1.0
+        S[:, L.STATE.slice("gust")] = gust.u
         stats = RunStats(N, nr, dt_c)
-        buf = np.zeros((N, est.delay + 1, 22))
+        n_x = x.shape[1]
+        bt = L.Batch(
+            H=H, P=P, wr=np.zeros((N, nr)), acc=np.zeros((N, K.ACC_SIZE)),
+            held=np.zeros((N, K.HELD.size)), contact=np.zeros((N, CONTACT_SIZE)),
+            status=np.zeros(N, dtype=np.int64), Tt=np.zeros((N, 6)), W=np.zeros((N, 6)),
+            ext=np.zeros((N, 6)), Y=np.zeros((N, L.TICK.size)),
+            Yr=np.zeros((N, L.ROTOR_TICK.size, nr)), S=S, ST=stats.rows,
+            sat_time=stats.sat_time, buf=np.zeros((N, est.delay + 1, PAST.size)), x=x,
+            xn=x.copy(), inp=np.zeros((N, 2), dtype=CONTROLLER_INPUT),
+        )  # fmt: skip
+        pr = L.Params(rot=rot, veh=veh, alm=alm, env=env, p=p_ctrl, cm=cm)
         n_log = 2 if summary_only else n_ticks // log_every + 2
-        _check_log_fits(n_log * N * (L.L_SIZE + L.LR_SIZE * nr) * 8, N, n_ticks, log_every)
-        LG = np.zeros((n_log, N, L.L_SIZE))
-        LR = np.zeros((n_log, N, L.LR_SIZE, nr))
+        row_bytes = (L.LOG.size + L.ROTOR_TICK.size * nr + n_x) * 8
+        _check_log_fits(n_log * N * row_bytes, N, n_ticks, log_every)
+        lg = L.Logs(
+            np.zeros((n_log, N, L.LOG.size)),
+            np.zeros((n_log, N, L.ROTOR_TICK.size, nr)),
+            np.zeros((n_log, N, n_x)),
+        )
 
         times = np.arange(n_ticks + 1) * dt_c
         refs = self._references(times)
-        fused = has_ctrl and ext is None and refs is not None
+        fused = compiled and ext is None and refs is not None
         if fused:
             par = self.parallel if self.parallel is not None else N >= 2
             run_block = L.run_block_parallel if par else L.run_block_serial
-        else:
-            par = self.parallel if self.parallel is not None else N >= 64
-            begin = L.begin_parallel if par else L.begin_serial
-            end = L.end_parallel if par else L.end_serial
         # ticks per call: bounded by the noise drawn ahead (~32 MB) and by the work
         # between progress reports (~2e7 vehicle-steps)
         per_tick = max(1, n_kinds * 3 * N)
@@ -333,67 +387,68 @@ class Simulator:
             ]
             noise = np.concatenate(parts, axis=1) if parts else np.zeros((k1 - k0, 0, N, 3))
             if fused:
-                run_block(
-                    k0, k1, refs, noise, H, P, wr, acc, held, contact, status, HIDc, Tt, Hm, Tm,
-                    W, Ext, Y, Yr, S, stats.rows, stats.sat_time, buf, LG, LR, veh, rot, alm,
-                    ctrl, env, gp,
-                )  # fmt: skip
+                run_block(k0, k1, refs, noise, bt, pr, fn_tuple, gp, lg)
                 if progress is not None:
                     progress(min(k1, n_ticks) * dt_c)
             else:
                 for k in range(k0, k1):
                     t = times[k]
                     if refs is not None:
-                        ref = refs[k if refs.shape[0] > 1 else 0][None]
+                        kr = k if refs.H.shape[0] > 1 else 0
+                        ref = L.Refs(refs.H[kr][None], refs.tw[kr][None])
                     else:
-                        ref = np.array(self._reference(t), order="C")[None]
-                    begin(k, k - k0, ref, noise, H, P, HIDc, Tt, Hm, Tm, S, buf, veh, ctrl, gp)
-                    if has_ctrl:
-                        W[:] = (
-                            _g_wrench(ctrl, H, Tt, HIDc)
-                            if self.ideal
-                            else _g_wrench(ctrl, Hm, Tm, HIDc)
-                        )
+                        ref = self._reference_at(t)
+                    L.begin_serial(k, k - k0, ref, noise, bt, pr, fn_tuple, gp)
+                    if compiled:
+                        L.law_serial(bt, pr, fn_tuple, gp)
                     else:
-                        est_now = (Hm.copy(), Tm.copy(), HIDc.copy())  # the controller's own
-                        W[:] = _controller_wrench(self.controller, *est_now, N)
+                        W, x_next = pyc(bt.inp[:, 0], bt.x, N)
+                        bt.W[:] = W
+                        bt.x[:] = x_next
                     if ext is not None:
-                        Ext[:] = np.broadcast_to(ext.wrench(t, H.copy(), Tt.copy()), (N, 6))
-                    end(
-                        k, k - k0, noise, H, P, wr, acc, held, contact, status, HIDc, Tt, W, Ext,
-                        Y, Yr, S, stats.rows, stats.sat_time, LG, LR, veh, rot, alm, ctrl, env, gp,
-                    )  # fmt: skip
+                        bt.ext[:] = np.broadcast_to(ext.wrench(t, H.copy(), bt.Tt.copy()), (N, 6))
+                    L.end_serial(k, k - k0, noise, bt, pr, fn_tuple, gp, lg)
                     if progress is not None and k < n_ticks:
                         progress(t + dt_c)
-                    if np.all(S[:, L.S_STOP] >= 0):
+                    if np.all(S[:, L.S.stop] >= 0):
                         break
-            if np.all(S[:, L.S_STOP] >= 0):
+            if np.all(S[:, L.S.stop] >= 0):
                 break
             k0 = k1
-        series = _series(LG, LR, S, times, log_every, summary_only, n_ticks)
+        series = _series(lg, S, times, log_every, summary_only)
         series["pwm"] = self.vehicles[0].pwm.percent(
             series.pop("w_cmd"),
             per_vehicle(self.vehicles, lambda v: v.omega_idle),
             per_vehicle(self.vehicles, lambda v: v.omega_max),
         )
-        Hp = series.pop("H_p")  # the loop's H_p (33) at each logged tick
-        pot = Hp if has_ctrl else None
+        Hp = series.pop("H_p")  # the loop's controller potential at each logged tick
+        H_B_CS = cm[:, L.CTRL_META.slice("H_B_CS")].reshape(N, 4, 4) if compiled else None
         return Result.from_series(
             series,
             stats=stats,
-            status=status,
-            fail_time=S[:, L.S_FAIL].copy(),
+            status=bt.status,
+            fail_time=S[:, L.S.fail].copy(),
             vehicles=self.vehicles,
-            consts=energy_constants(veh, env, ctrl, m_hat, has_ctrl),
-            potential=pot,
+            consts=energy_constants(veh, env, cm[:, L.CM.m_hat], has_energy, H_B_CS),
+            potential=Hp if has_energy else None,
             meta={
                 "ideal": self.ideal,
                 "timing": {"physics_dt": tm.physics_dt, "control_rate": tm.control_rate},
                 "seed": self.seed,
                 "N": N,
                 "duration": duration,
+                "controller": specs[0].name if compiled else type(self.controller).__name__,
+                "controller_state": list(state_names),
             },
         )
+
+
+def _meta_row(spec: ControllerSpec) -> np.ndarray:
+    """A controller's CTRL_META row."""
+    row = np.zeros(L.CTRL_META.size)
+    row[L.CM.m_hat] = spec.gravity_mass
+    row[L.CTRL_META.slice("H_B_CS")] = spec.H_B_CS.ravel()
+    return row
 
 
 def _check_log_fits(nbytes: int, N: int, n_ticks: int, log_every: int) -> None:
@@ -411,63 +466,34 @@ def _check_log_fits(nbytes: int, N: int, n_ticks: int, log_every: int) -> None:
         )
 
 
-def _controller_wrench(controller, Hm, Tm, HID, N) -> np.ndarray:
-    """A protocol controller's desired wrench, as (N, 6) (from (N, 6) or (6,)).
-
-    It gets its own copies of the estimate and set-points: it may keep them."""
-    W = np.asarray(controller.wrench(Hm, Tm, HID), dtype=np.float64)
-    try:
-        return np.broadcast_to(W, (N, 6))
-    except ValueError:
-        raise ValueError(
-            f"controller.wrench(H_IB, T_B, H_ID) must return the body wrench (tau, f) with "
-            f"shape (N, 6) = ({N}, 6) or (6,); got shape {W.shape}"
-        ) from None
-
-
-def _series(LG, LR, S, times, log_every, summary_only, n_ticks) -> dict:
+def _series(lg, S, times, log_every, summary_only) -> dict:
     """The logged rows as time-major series (K, N, ...), views into the log buffers;
     vehicles that stopped early keep their last logged row.  The last row is at the
     time the last vehicle stopped."""
-    n_rows = int(S[:, L.S_LOGK].max()) + 1
-    lg = LG[:n_rows]
-    lr = LR[:n_rows]
-    for i in np.flatnonzero(S[:, L.S_LOGK] < n_rows - 1):
-        j = int(S[i, L.S_LOGK])
-        lg[j + 1 :, i] = lg[j, i]
+    n_rows = int(S[:, L.S.log_k].max()) + 1
+    lgr, lr, lx = lg.LG[:n_rows], lg.LR[:n_rows], lg.LX[:n_rows]
+    for i in np.flatnonzero(S[:, L.S.log_k] < n_rows - 1):
+        j = int(S[i, L.S.log_k])
+        lgr[j + 1 :, i] = lgr[j, i]
         lr[j + 1 :, i] = lr[j, i]
-    k_end = int(S[:, L.S_STOP].max())
+        lx[j + 1 :, i] = lx[j, i]
+    k_end = int(S[:, L.S.stop].max())
     if summary_only:
         t = np.array([0.0, times[k_end]])[:n_rows]
     else:
         t = times[np.minimum(np.arange(n_rows) * log_every, k_end)]
-    Kn = lg.shape[:2]
-
-    def col(a, b, shape=None):
-        shape = (b - a,) if shape is None else shape
-        return lg[..., a:b].reshape(Kn + shape)  # a view: the last axis is contiguous
-
-    return {
-        "t": t,
-        "H": col(L.L_H, L.L_H + 16, (4, 4)),
-        "T": col(L.L_T, L.L_T + 6),
-        "HID": col(L.L_HID, L.L_HID + 16, (4, 4)),
-        "P": col(L.L_P, L.L_P + 6),
-        "acc": col(L.L_ACC, L.L_ACC + K.ACC_SIZE),
-        "E_ref": col(L.L_EREF, L.L_EREF + 1, ()),
-        "contact": col(L.L_CONTACT, L.L_CONTACT + 7),
-        "W_des": col(L.L_W, L.L_W + 6),
-        "dW": col(L.L_DW, L.L_DW + 6),
-        "W_act": col(L.L_WACT, L.L_WACT + 6),
-        "ft_meas": col(L.L_FT, L.L_FT + 6),
-        "f_meas": col(L.L_FMEAS, L.L_FMEAS + 1, ()),
-        "H_p": col(L.L_HP, L.L_HP + 1, ()),
-        "lam": lr[:, :, L.YR_LACT],
-        "lam_cmd": lr[:, :, L.YR_LCMD],
-        "w_cmd": lr[:, :, L.YR_WCMD],
-        "sat_lo": lr[:, :, L.YR_SLO] > 0.5,
-        "sat_hi": lr[:, :, L.YR_SHI] > 0.5,
-    }
+    Kn = lgr.shape[:2]
+    shapes = {"H": (4, 4), "HID": (4, 4), "E_ref": (), "f_meas": (), "H_p": ()}
+    out = {"t": t}
+    for f in L.LOG.fields:  # views: the last axis is contiguous
+        out[f.name] = lgr[..., L.LOG.slice(f.name)].reshape(Kn + shapes.get(f.name, (f.size,)))
+    out["lam"] = lr[:, :, L.YR.lam]
+    out["lam_cmd"] = lr[:, :, L.YR.lam_cmd]
+    out["w_cmd"] = lr[:, :, L.YR.w_cmd]
+    out["sat_lo"] = lr[:, :, L.YR.sat_lo] > 0.5
+    out["sat_hi"] = lr[:, :, L.YR.sat_hi] > 0.5
+    out["x_ctrl"] = lx
+    return out
 
 
 def simulate_closed_loop(*args, duration: float, H0=None, T0=None, **kwargs) -> Result:
