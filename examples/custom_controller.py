@@ -61,7 +61,7 @@ class LogPD:
         w, v = T_B[:, :3], T_B[:, 3:]
         xi_dot = np.einsum("nij,nj->ni", R, v)  # inertial velocity of the CoM
         f_I = -self.k_p * (xi - xi_D) - self.k_v * xi_dot
-        f_I[:, 2] += self.mg  # hover: the rotors carry the weight (g points up, MODEL.md §1)
+        f_I[:, 2] += self.mg  # hover: the rotors carry the weight (g points up, docs/model.md §1)
         f_B = np.einsum("nji,nj->ni", R, f_I)  # Rᵀ f_I
         e_R = se3.so3_log(np.swapaxes(R_D, -1, -2) @ R)
         tau = -self.K_R * e_R - self.K_omega * w

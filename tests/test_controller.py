@@ -1,7 +1,7 @@
 """Properties of the EB-PBC controller (33)–(40), its closed-loop analysis (50)–(55)
 and the split SO(3) × R³ baseline of Remark 2.
 
-Conventions are those of MODEL.md §1: twists (ω, v) and wrenches (τ, f), angular
+Conventions are those of docs/model.md §1: twists (ω, v) and wrenches (τ, f), angular
 part first; H^D_CS = (H^I_D)⁻¹ H^I_B H^B_CS; g = g ẑ_I points up.
 
 Draws are bounded: positions |ξ| ≤ 2 m (the centre of stiffness ≤ 0.6 m from the
@@ -94,7 +94,7 @@ def blockdiag(A, B):
 
 
 def Ad_explicit(H):
-    """Ad_H = [[R, 0], [ξ̃ R, R]] written out from MODEL.md §1, independently of se3.Ad."""
+    """Ad_H = [[R, 0], [ξ̃ R, R]] written out from docs/model.md §1, independently of se3.Ad."""
     R, x = H[:3, :3], H[:3, 3]
     xt = np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
     return np.block([[R, np.zeros((3, 3))], [xt @ R, R]])
@@ -255,7 +255,7 @@ def test_constructor_rejects_bad_gains(change, match):
 
 def test_paper_orientation_gains_break_assumption_1():
     """The paper's K_o = diag(0.8, 0.8, 0.5) has G_o = diag(0.25, 0.25, 0.55):
-    repeated co-stiffnesses, so the equilibria (50) are not isolated (MODEL.md §4)."""
+    repeated co-stiffnesses, so the equilibria (50) are not isolated (docs/model.md §4)."""
     with pytest.warns(AssumptionWarning, match="Assumption 1"):
         EBPBC(K_t=PAPER_K_T, K_o=PAPER_K_O, K_d=PAPER_K_D, mass=MASS)
     with warnings.catch_warnings():

@@ -30,9 +30,7 @@ FUNCTION_LEVEL_ALLOWED = {
 
 #: Upward imports at module level that are about to go, (importing, imported): reason.
 #: Not checked for staleness: they disappear when the work they name lands.
-TRANSITIONAL = {
-    ("phuav.model.environment", "phuav.sim.kernel"): "being removed by the core redesign",
-}
+TRANSITIONAL: dict = {}
 
 
 def _module_name(path: Path) -> str:

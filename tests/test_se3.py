@@ -1,7 +1,7 @@
 """Properties of phuav.lie.se3: group axioms, hat/vee, the paper's identities (6)-(11),
 exp/log, the adjoint maps and the input checks.
 
-Conventions are those of MODEL.md §1: twists (ω, v) angular first, wrenches (τ, f),
+Conventions are those of docs/model.md §1: twists (ω, v) angular first, wrenches (τ, f),
 Ad_H = [[R, 0], [ξ̃ R, R]].
 
 Every property runs over the batch shapes (), (1,), (3,), (3, 1, 2) and, where it

@@ -44,7 +44,7 @@ class _Model(BaseModel):
 
 
 class VehicleCfg(_Model):
-    """The vehicle (MODEL.md §2); defaults are the paper's betaX (:mod:`phuav.model.betax`)."""
+    """The vehicle (docs/model.md §2); defaults are the paper's betaX (:mod:`phuav.model.betax`)."""
 
     preset: Literal["betax"] = Field("betax", description="vehicle family")
     mass: float = Field(BETAX["mass"], gt=0, description="kg")

@@ -1,6 +1,6 @@
 """Closed-loop analysis of the EB-PBC controller (Section VI of [R19]).
 
-Frames and symbols are those of MODEL.md §1 and :mod:`phuav.control.ebpbc`: the
+Frames and symbols are those of docs/model.md §1 and :mod:`phuav.control.ebpbc`: the
 error pose is ``H^D_CS = (H^I_D)⁻¹ H^I_B H^B_CS`` with ``R := R^D_CS``,
 ``ξ := ξ^D_CS``; twists are (ω, v) and wrenches (τ, f), angular part first.
 

@@ -34,6 +34,8 @@ from phuav._layout import Layout
 from phuav.control.interface import ControllerSpec, compile_controller, input_arrays
 from phuav.lie import se3
 from phuav.lie.se3 import _AdT_apply, _cross_into, _inv_into, _mul4_into
+from phuav.model.checks import matrix, require_positive_definite
+from phuav.model.constants import GRAVITY
 
 __all__ = ["EBPBC", "costiffness", "stiffness", "principal_axes", "AssumptionWarning"]
 
@@ -282,33 +284,6 @@ def principal_axes(K):
     return lam, gam, Rx
 
 
-def _matrix(name, value, shape, unit):
-    a = np.asarray(value, dtype=np.float64)
-    if a.shape == (shape[0],):
-        a = np.diag(a)
-    if a.shape != shape:
-        raise ValueError(
-            f"{name} must be a {shape[0]}x{shape[1]} matrix or a length-{shape[0]} "
-            f"diagonal ({unit}); got shape {a.shape}"
-        )
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains NaN or Inf")
-    if np.max(np.abs(a - a.T)) > 1e-12 * max(1.0, np.max(np.abs(a))):
-        raise ValueError(
-            f"{name} must be symmetric; max |{name} − {name}ᵀ| = {np.max(np.abs(a - a.T)):.3g}"
-        )
-    return 0.5 * (a + a.T)
-
-
-def _require_pd(name, a):
-    ev, evec = np.linalg.eigh(a)
-    if ev[0] <= 0.0:
-        raise ValueError(
-            f"{name} must be positive definite; its eigenvalue {ev[0]:.4g} along axis "
-            f"{np.round(evec[:, 0], 3).tolist()} is not"
-        )
-
-
 class EBPBC:
     """Energy-balancing passivity-based controller of [R19], (33)–(40).
 
@@ -322,21 +297,21 @@ class EBPBC:
     mass : kg, the mass used for gravity compensation (39).
     H_B_CS : (4, 4) centre of stiffness Ψ_CS in Ψ_B: identity for motion control,
         the end-effector tip for interaction control (Section VI).
-    g : m/s², gravitational acceleration (g = g ẑ_I points up, MODEL.md §1).
+    g : m/s², gravitational acceleration (g = g ẑ_I points up, docs/model.md §1).
     """
 
-    def __init__(self, *, K_t, K_d, mass, K_o=None, G_o=None, H_B_CS=None, g=9.81):
-        self.K_t = _matrix("K_t", K_t, (3, 3), "N/m")
-        _require_pd("K_t", self.K_t)
+    def __init__(self, *, K_t, K_d, mass, K_o=None, G_o=None, H_B_CS=None, g=GRAVITY):
+        self.K_t = matrix("K_t", K_t, 3, "N/m")
+        require_positive_definite("K_t", self.K_t)
         if (K_o is None) == (G_o is None):
             raise ValueError("give exactly one of K_o (stiffness) or G_o (co-stiffness)")
         if K_o is not None:
-            self.K_o = _matrix("K_o", K_o, (3, 3), "N m/rad")
+            self.K_o = matrix("K_o", K_o, 3, "N m/rad")
         else:
-            self.K_o = stiffness(_matrix("G_o", G_o, (3, 3), "N m/rad"))
-        _require_pd("K_o", self.K_o)
-        self.K_d = _matrix("K_d", K_d, (6, 6), "rotational N m s/rad, then N s/m")
-        _require_pd("K_d", self.K_d)
+            self.K_o = stiffness(matrix("G_o", G_o, 3, "N m/rad"))
+        require_positive_definite("K_o", self.K_o)
+        self.K_d = matrix("K_d", K_d, 6, "rotational N m s/rad, then N s/m")
+        require_positive_definite("K_d", self.K_d)
         self.mass = float(mass)
         if not (math.isfinite(self.mass) and self.mass > 0):
             raise ValueError(f"mass must be a finite positive number (kg); got {mass!r}")

@@ -1,6 +1,6 @@
 """The Lie groups SO(3) and SE(3), their algebras and their adjoint maps.
 
-Conventions (MODEL.md §1, the paper's Section II), used everywhere in phuav:
+Conventions (docs/model.md §1, the paper's Section II), used everywhere in phuav:
 
 * pose ``H = [[R, ξ], [0, 1]]``, shape ``(..., 4, 4)``;
 * twist ``T = (ω, v)``, **angular part first**, shape ``(..., 6)``

@@ -1,6 +1,6 @@
 """The paper's vehicle, the authors' betaX: every number of it, once, with its source.
 
-"MODEL.md §2" means a value read from the authors' public betaX configuration
+"docs/model.md §2" means a value read from the authors' public betaX configuration
 files and recorded on the project's checked sheet; the paper prints none of
 these vehicle numbers (docs/model.md §6 lists them all).  The cant angle is the
 paper's own (Section III-B).  The idle thrust is phuav's choice, fitted to the
@@ -19,15 +19,15 @@ __all__ = ["BETAX", "IDLE_THRUST", "EE_LENGTH"]
 
 #: Parameters of :meth:`Hexarotor.planar` for the paper's vehicle (all but the idle thrust).
 BETAX = dict(
-    mass=1.73,  # kg; MODEL.md §2 (the configs also use 1.70 and 1.77)
-    J=(0.05097, 0.05027, 0.09434),  # kg m², diagonal inertia at the CoM in Ψ_B; MODEL.md §2
-    L=0.34,  # m, arm length; MODEL.md §2
+    mass=1.73,  # kg; docs/model.md §2 (the configs also use 1.70 and 1.77)
+    J=(0.05097, 0.05027, 0.09434),  # kg m², diagonal inertia at the CoM in Ψ_B; docs/model.md §2
+    L=0.34,  # m, arm length; docs/model.md §2
     alpha_deg=47.0,  # deg, cant angle α*; the paper, Section III-B
-    drag_ratio=0.0135,  # m, drag-to-thrust ratio γ; MODEL.md §2
-    k_f=2.031e-5,  # N/(rad/s)², thrust constant; MODEL.md §2
-    omega_max=920.0,  # rad/s, top rotor speed (λ_max = k_f ω_max² = 17.19 N); MODEL.md §2
-    tau_m=0.0182,  # s, first-order motor time constant (on speed); MODEL.md §2
-    ee_control_point=0.5,  # m, end-effector tip along body +x; MODEL.md §2
+    drag_ratio=0.0135,  # m, drag-to-thrust ratio γ; docs/model.md §2
+    k_f=2.031e-5,  # N/(rad/s)², thrust constant; docs/model.md §2
+    omega_max=920.0,  # rad/s, top rotor speed (λ_max = k_f ω_max² = 17.19 N); docs/model.md §2
+    tau_m=0.0182,  # s, first-order motor time constant (on speed); docs/model.md §2
+    ee_control_point=0.5,  # m, end-effector tip along body +x; docs/model.md §2
 )
 
 #: N, idle thrust λ_min of an armed motor at PWM_MIN (the lower thrust limit).
@@ -36,5 +36,5 @@ BETAX = dict(
 #: (docs/limits.md); tests/test_limits.py checks that the fit reproduces it.
 IDLE_THRUST = 0.3496
 
-#: m, length of the end-effector rod along body +x, for drawings; MODEL.md §2.
+#: m, length of the end-effector rod along body +x, for drawings; docs/model.md §2.
 EE_LENGTH = 0.55

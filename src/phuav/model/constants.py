@@ -5,5 +5,5 @@ from __future__ import annotations
 __all__ = ["GRAVITY"]
 
 #: m/s², gravitational acceleration g.  The paper's gravity vector g ẑ_I points
-#: *up* (inertial z up, MODEL.md §1): hovering needs the body force m (R^I_B)ᵀ g ẑ.
+#: *up* (inertial z up, docs/model.md §1): hovering needs the body force m (R^I_B)ᵀ g ẑ.
 GRAVITY = 9.81

@@ -5,7 +5,7 @@ generalised inertia ``I = blockdiag(J, m I₃)``.  The Hamiltonian (14) is::
 
     H(x̄) = ½ Pᵀ I⁻¹ P + m (ξ^I_B)ᵀ g,      g = g ẑ_I  (the paper's "inverse" gravity)
 
-and the dynamics (15)–(16), written out in body coordinates (MODEL.md §3)::
+and the dynamics (15)–(16), written out in body coordinates (docs/model.md §3)::
 
     Ḣ^I_B = H^I_B T̃,                 T = I⁻¹ P = (ω, v)
     Ṗ_ω = P_ω × ω + P_v × v + τ
@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from phuav._jit import core, gufunc
+from phuav.model.constants import GRAVITY
 
 __all__ = ["hamiltonian", "kinetic_energy", "momentum_rhs", "twist_from_momentum"]
 
@@ -92,7 +93,7 @@ def twist_from_momentum(inertia, P) -> np.ndarray:
     return _g_twist(Jinv, m, np.asarray(P, dtype=np.float64))
 
 
-def momentum_rhs(inertia, H_IB, P, W, g: float = 9.81) -> np.ndarray:
+def momentum_rhs(inertia, H_IB, P, W, g: float = GRAVITY) -> np.ndarray:
     """Ṗ of (15)–(16) for a total body wrench W = (τ, f), batched (..., 6)."""
     Jinv, m = _inertia_parts(inertia)
     H = np.asarray(H_IB, dtype=np.float64)
@@ -107,7 +108,7 @@ def kinetic_energy(inertia, P) -> np.ndarray:
     return 0.5 * np.sum(P * twist_from_momentum(inertia, P), axis=-1)
 
 
-def hamiltonian(inertia, H_IB, P, g: float = 9.81) -> np.ndarray:
+def hamiltonian(inertia, H_IB, P, g: float = GRAVITY) -> np.ndarray:
     """H = ½ Pᵀ I⁻¹ P + m (ξ^I_B)ᵀ g (14), batched (...)."""
     Jinv, m = _inertia_parts(inertia)
     return _g_hamiltonian(

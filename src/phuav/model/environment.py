@@ -33,7 +33,7 @@ import numpy as np
 from phuav._jit import core, inline_core, local
 from phuav._layout import Layout
 from phuav.lie.se3 import _cross_into
-from phuav.model.vehicle import _nonneg
+from phuav.model.checks import finite, nonneg
 
 __all__ = ["Wall", "Wind", "ForceSensor", "Environment", "ENV", "CONTACT"]
 
@@ -71,8 +71,8 @@ CONTACT_SIZE = CONTACT.size
 
 
 def _vec3(name, v):
-    a = np.asarray(v, dtype=np.float64)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
+    a = finite(name, v)
+    if a.shape != (3,):
         raise ValueError(f"{name} must be 3 finite numbers; got {v!r}")
     return a
 
@@ -98,9 +98,9 @@ class ForceSensor:
     torque_bias: float = 0.0
 
     def __post_init__(self):
-        _nonneg("sensor.noise_std", self.noise_std, "N")
-        _nonneg("sensor.cutoff_hz", self.cutoff_hz, "Hz")
-        _nonneg("sensor.torque_noise_std", self.torque_noise_std, "N m")
+        nonneg("sensor.noise_std", self.noise_std, "N")
+        nonneg("sensor.cutoff_hz", self.cutoff_hz, "Hz")
+        nonneg("sensor.torque_noise_std", self.torque_noise_std, "N m")
 
 
 @dataclass(frozen=True)
@@ -125,8 +125,8 @@ class Wall:
         object.__setattr__(self, "normal", tuple((n / nn).tolist()))
         if not float(self.stiffness) > 0:
             raise ValueError(f"wall.stiffness must be > 0 N/m; got {self.stiffness}")
-        _nonneg("wall.damping", self.damping, "N s/m^2, Hunt-Crossley")
-        _nonneg("wall.friction", self.friction, "Coulomb coefficient")
+        nonneg("wall.damping", self.damping, "N s/m^2, Hunt-Crossley")
+        nonneg("wall.friction", self.friction, "Coulomb coefficient")
         if not float(self.friction_eps) > 0:
             raise ValueError(f"wall.friction_eps must be > 0 m/s; got {self.friction_eps}")
 
@@ -152,11 +152,11 @@ class Wind:
 
     def __post_init__(self):
         object.__setattr__(self, "mean", tuple(_vec3("wind.mean", self.mean).tolist()))
-        _nonneg("wind.gust_std", self.gust_std, "m/s")
+        nonneg("wind.gust_std", self.gust_std, "m/s")
         if not float(self.correlation_time) > 0:
             raise ValueError(f"wind.correlation_time must be > 0 s; got {self.correlation_time}")
-        _nonneg("wind.drag_linear", self.drag_linear, "N s/m")
-        _nonneg("wind.drag_quadratic", self.drag_quadratic, "N s^2/m^2")
+        nonneg("wind.drag_linear", self.drag_linear, "N s/m")
+        nonneg("wind.drag_quadratic", self.drag_quadratic, "N s^2/m^2")
 
 
 class ExternalWrench:

@@ -1,7 +1,7 @@
 """What the controller sees: motion-capture pose and a twist estimate.
 
 On the real betaX the pose came from motion capture fused with the IMU and the
-offboard controller ran at 100 Hz (MODEL.md §2).  phuav models the estimate
+offboard controller ran at 100 Hz (docs/model.md §2).  phuav models the estimate
 the controller receives at each tick as the true state ``latency`` seconds
 ago (rounded to whole controller ticks), with white
 noise: position ``+ N(0, σ_p²)``, attitude ``R exp(N(0, σ_R²))~``, angular
@@ -18,7 +18,7 @@ import numpy as np
 from phuav._jit import core, local
 from phuav._layout import Layout
 from phuav.lie.se3 import _so3_exp_into
-from phuav.model.vehicle import _nonneg
+from phuav.model.checks import nonneg
 
 __all__ = ["Sensing", "Timing"]
 
@@ -78,11 +78,11 @@ class Sensing:
     latency: float = 0.0
 
     def __post_init__(self):
-        _nonneg("sensing.position_noise", self.position_noise, "m")
-        _nonneg("sensing.attitude_noise", self.attitude_noise, "rad")
-        _nonneg("sensing.gyro_noise", self.gyro_noise, "rad/s")
-        _nonneg("sensing.velocity_noise", self.velocity_noise, "m/s")
-        _nonneg("sensing.latency", self.latency, "s")
+        nonneg("sensing.position_noise", self.position_noise, "m")
+        nonneg("sensing.attitude_noise", self.attitude_noise, "rad")
+        nonneg("sensing.gyro_noise", self.gyro_noise, "rad/s")
+        nonneg("sensing.velocity_noise", self.velocity_noise, "m/s")
+        nonneg("sensing.latency", self.latency, "s")
 
     @property
     def ideal(self) -> bool:

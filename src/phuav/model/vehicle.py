@@ -7,7 +7,7 @@ body control wrench is (12)::
     W^B_c = (τ, f) = M λ,   column k of M = (ξ_k × u_k + γ σ_k u_k ; u_k).
 
 ``Hexarotor.betax()`` is the paper's fixed-tilt planar hexarotor with the
-parameters of MODEL.md §2 (:mod:`phuav.model.betax`, each number with its source).
+parameters of docs/model.md §2 (:mod:`phuav.model.betax`, each number with its source).
 
 Actuation (as on the real vehicle): the desired wrench is allocated by
 ``λ = M⁺ W`` (``M⁻¹`` for six rotors) and clipped to ``[thrust_min,
@@ -29,7 +29,6 @@ from phuav.lie import se3
 from phuav.model.betax import BETAX, IDLE_THRUST
 from phuav.model.betax import EE_LENGTH as EE_LENGTH  # re-exported (drawings)
 from phuav.model.checks import finite, positive, require_positive_definite, require_symmetric
-from phuav.model.checks import nonneg as _nonneg  # noqa: F401 (model.sensing, .environment use it)
 
 __all__ = [
     "Rotor",
@@ -116,7 +115,7 @@ class Rotor:
 class LinearSpeedPWM:
     """PWM % linear in rotor speed: 0 % at the idle speed, 100 % at ω_max.
 
-    MODEL.md §2: the real PWM→thrust curve is not published, so phuav assumes
+    docs/model.md §2: the real PWM→thrust curve is not published, so phuav assumes
     ``PWM% = 100 (pwm − 1100)/(1900 − 1100)`` linear in rotor speed.  A rotor
     whose commanded thrust is at or below its idle thrust is commanded 0 %, as
     rotors 2 and 4 are in the paper's Fig. 5 and 7.  Replace it by any object
@@ -349,7 +348,7 @@ class Multirotor:
     @property
     def H_B_CS_tip(self) -> np.ndarray:
         """Centre of stiffness at the tip for interaction control: Ψ_CS = Ψ_E
-        translated, with the orientation of Ψ_B (MODEL.md §1)."""
+        translated, with the orientation of Ψ_B (docs/model.md §1)."""
         H = np.eye(4)
         H[:3, 3] = self.H_B_E[:3, 3]
         return H
@@ -438,7 +437,7 @@ class Hexarotor(Multirotor):
 
     @classmethod
     def betax(cls, *, thrust_min: float | None = None, **overrides) -> Hexarotor:
-        """The authors' betaX (MODEL.md §2); any parameter can be overridden.
+        """The authors' betaX (docs/model.md §2); any parameter can be overridden.
 
         ``thrust_min`` defaults to :data:`phuav.model.betax.IDLE_THRUST`, the
         idle thrust chosen from the paper's own limits (docs/limits.md).

@@ -60,6 +60,7 @@ from phuav.control.interface import (
     controller_spec,
 )
 from phuav.lie import se3
+from phuav.model.constants import GRAVITY
 from phuav.model.environment import CONTACT_SIZE, E_SIZE, Environment, GustState, SensorState
 from phuav.model.reference import Schedule
 from phuav.model.sensing import PAST, Estimator, Sensing, Timing
@@ -146,7 +147,8 @@ class Simulator:
         and thrust limits are used by the allocation), default the vehicle
         itself; a nominal model here and a perturbed ``vehicle`` simulate
         model uncertainty (Remark 3).
-    gravity : m/s², default the controller's ``g`` if it has one, else 9.81.
+    gravity : m/s², default the controller's ``g`` if it has one, else
+        :data:`~phuav.model.constants.GRAVITY`.
     seed : seeds every random stream (gusts, sensor noise).
     """
 
@@ -268,7 +270,7 @@ class Simulator:
         if self.gravity is not None:
             g = float(self.gravity)
         else:
-            g = float(getattr(self.controller, "g", 9.81))
+            g = float(getattr(self.controller, "g", GRAVITY))
         veh, rot = K.pack_vehicles(self.vehicles, g)
         I6 = per_vehicle(self.vehicles, lambda v: v.inertia)
         P = np.ascontiguousarray(np.einsum("nij,nj->ni", I6, T0))
