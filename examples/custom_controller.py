@@ -13,7 +13,9 @@ What it shows
       paper's stiffness and damping numbers and the same realistic actuation and
       sensing noise; settling time, errors and time at the rotor limits printed;
     * the physical energy balance ``balance_phys`` (H − ∫ rotor work − …), which
-      the log keeps for any controller; the closed-loop ``balance`` needs an EB-PBC.
+      the log keeps for any controller; the closed-loop ``balance`` needs a
+      compiled controller that declares its potential and dissipation (see
+      examples/compiled_controller.py).
 
 Output: ``compare.png`` (position and attitude error of the three runs) in ``--out``
 (default: a new temporary folder).  Takes about 4 s, plus about 20 s the first time

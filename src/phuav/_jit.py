@@ -37,6 +37,7 @@ a small dummy input array (``_D3``, ``_D4``, ``_D6``) whose length fixes it.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib.machinery
@@ -44,6 +45,7 @@ import importlib.util
 import os
 import sys
 import threading
+import warnings
 from pathlib import Path
 
 import numba
@@ -158,6 +160,16 @@ _D1 = np.empty(1)
 _D3 = np.empty(3)
 _D4 = np.empty(4)
 _D6 = np.empty(6)
+
+
+@contextlib.contextmanager
+def quiet_first_class_functions():
+    """Silence numba's "first-class function type feature is experimental"
+    warning while phuav types or compiles controller function pointers (a
+    filter set at import would be lost inside a caller's catch_warnings)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="First-class function type feature")
+        yield
 
 
 def core(fn):

@@ -24,7 +24,7 @@ def scenario(name_or_path: str | Path, overrides=None, **fields):
 def simulate(sc, *, progress=None, quiet_warnings: bool = False):
     """Run a scenario (a :class:`~phuav.scenario.Scenario`, a name or a path).
 
-    Returns the :class:`~phuav.results.Result`, which remembers the scenario
+    Returns the :class:`~phuav.sim.results.Result`, which remembers the scenario
     (``result.meta["scenario"]``) so that ``result.save(dir)`` records it.
     """
     from phuav.app.schema import Scenario, build, load_scenario

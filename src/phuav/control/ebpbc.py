@@ -50,6 +50,7 @@ PARAMS = Layout(
         ("G_o", 9, "N m/rad", "orientational co-stiffness (34)"),
         ("K_d", 36, "N m s/rad, N s/m", "damping injection (40)"),
         ("H_B_CS", 16, "m", "centre of stiffness Ψ_CS in Ψ_B"),
+        ("H_CS_B", 16, "m", "its inverse, (H^B_CS)⁻¹ (constant: computed once)"),
     ],
 )
 C = PARAMS.idx
@@ -158,10 +159,8 @@ def _ebpbc_wrench_into(c, H_IB, T, H_ID, out):
     gD[2] = H_ID[2, 2] * mg
     fg = local(3)
     _mtv3_into(R, gD, fg)
-    H_BCS = local((4, 4))
     H_CSB = local((4, 4))
-    _unpack_into(c, C.H_B_CS, H_BCS)
-    _inv_into(H_BCS, H_CSB)
+    _unpack_into(c, C.H_CS_B, H_CSB)
     # τ_grv = ξ^CS_B × f_grv, with f_grv = −fg
     tg = local(3)
     _cross_into(H_CSB[:3, 3], fg, tg)
@@ -325,7 +324,7 @@ class EBPBC:
         c = np.zeros(PARAMS.size)
         for name, value in (("m", self.mass), ("g", self.g), ("K_t", self.K_t),
                             ("G_t", self.G_t), ("G_o", self.G_o), ("K_d", self.K_d),
-                            ("H_B_CS", self.H_B_CS)):  # fmt: skip
+                            ("H_B_CS", self.H_B_CS), ("H_CS_B", se3.inv(self.H_B_CS))):  # fmt: skip
             c[PARAMS.slice(name)] = np.ravel(value)
         c.setflags(write=False)
         self._c = c

@@ -10,6 +10,9 @@ loop serves every controller, at the same speed)::
     potential(inp, p, x) -> float   # its stored energy V_c (J), gravity term apart
     dissipation(inp, p, x) -> float # the power its damping dissipates (W)
 
+The log's ``ctrl_<name>`` columns at tick k hold the state after that
+tick's update: the state in force until the next tick.
+
 ``inp`` is one :data:`CONTROLLER_INPUT` record: the time ``inp.t`` (s); the
 estimated pose ``inp.H`` (4, 4) and body twist ``inp.T`` (ω, v); the
 reference pose ``inp.H_ref``, its body twist ``inp.T_ref`` and the twist's
@@ -32,8 +35,7 @@ docs/model.md).  A controller that does not provide them runs all the same;
 its closed-loop balance is then not computed (NaN), the physical one is.
 
 Write a controller's functions as plain Python with the signatures above and
-compile them with :func:`compile_controller` (or the decorators
-:func:`wrench_function` ...); see ``examples/compiled_controller.py`` and the
+compile them with :func:`compile_controller`; see ``examples/compiled_controller.py`` and the
 README section "Writing a controller".  A Python object with
 ``control(inp, x) -> (W, x_next)`` (batched) or the older
 ``wrench(H_IB, T_B, H_ID) -> (N, 6)`` runs too, called from Python at every
@@ -49,7 +51,7 @@ import numpy as np
 from numba import from_dtype, njit, types
 from numba.core.errors import NumbaExperimentalFeatureWarning
 
-from phuav._jit import JIT, inline_core, local
+from phuav._jit import JIT, inline_core, local, quiet_first_class_functions
 
 __all__ = [
     "CONTROLLER_INPUT",
@@ -129,7 +131,8 @@ def _compile(fn, sig, role):
     out = _COMPILED.get(key)
     if out is None:
         try:
-            out = njit(sig, **JIT)(fn)
+            with quiet_first_class_functions():
+                out = njit(sig, **JIT)(fn)
         except Exception as e:  # numba's typing errors are long: keep the first lines
             first = str(e).strip().splitlines()
             raise TypeError(
@@ -164,8 +167,9 @@ _ZERO = None
 def _defaults():
     global _KEEP_STATE, _ZERO
     if _KEEP_STATE is None:
-        _KEEP_STATE = njit(UPDATE_SIG, **JIT)(_keep_state)
-        _ZERO = njit(ENERGY_SIG, **JIT)(_zero_energy)
+        with quiet_first_class_functions():
+            _KEEP_STATE = njit(UPDATE_SIG, **JIT)(_keep_state)
+            _ZERO = njit(ENERGY_SIG, **JIT)(_zero_energy)
     return _KEEP_STATE, _ZERO
 
 
@@ -183,13 +187,30 @@ class ControllerFunctions:
     dissipation: object
     has_energy: bool
 
+    def __post_init__(self):
+        w, u, v, d = (_address_of(f) for f in (self.wrench, self.update, self.potential,
+                                               self.dissipation))  # fmt: skip
+        object.__setattr__(self, "_tuple", ((w,), (u,), (v, d)))
+
     def as_tuple(self):
         """The tuple the compiled loop receives: ``((wrench,), (update,),
-        (potential, dissipation))``.  Grouped by signature, numba types each
-        group as a tuple of function pointers (a tuple of different dispatchers
-        would be typed by the dispatchers themselves, compiling and failing to
-        cache the loop once per controller)."""
-        return ((self.wrench,), (self.update,), (self.potential, self.dissipation))
+        (potential, dissipation))``, each a first-class function whose address
+        was looked up once.  Grouped by signature, numba types each group as a
+        tuple of function pointers (a tuple of different dispatchers would be
+        typed by the dispatchers themselves, compiling and failing to cache the
+        loop once per controller)."""
+        return self._tuple
+
+
+def _address_of(dispatcher):
+    """The compiled function as numba's first-class function object with its
+    address resolved now (a bare dispatcher costs ~30 µs of look-ups at every
+    call of a compiled function it is passed to)."""
+    from numba.core.types.function_type import CompileResultWAP
+
+    (sig,) = dispatcher.signatures
+    with quiet_first_class_functions():
+        return CompileResultWAP(dispatcher.overloads[sig])
 
 
 def compile_controller(wrench, update=None, potential=None, dissipation=None):

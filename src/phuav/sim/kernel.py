@@ -416,28 +416,24 @@ def _advance_one(b, plant, drive, law, h, nsub, contact, wk):
 
 
 @core
-def borrowed_body(H, P, wr, acc):
-    """A :class:`Body` of arrays the caller keeps alive, not reference counted."""
-    return Body(borrow(H), borrow(P), borrow(wr), borrow(acc))
-
-
-@core
 def advance_serial(body, plant, drive, law, h, nsub, status, contact):
     """Advance every vehicle of a batch whose status is OK by ``nsub`` steps of ``h``.
 
     The batch arguments are the named tuples of (N, ...) arrays (``law.fns``
     and the flags shared); the physics kernel alone, for tests and benchmarks.
+    Each vehicle's views are borrowed (not reference counted) for the call.
     """
     for i in range(body.H.shape[0]):
         if status[i] != ST_OK:
             continue
         wk = np.empty((WK_SIZE, body.wr.shape[1]))
         status[i] = _advance_one(
-            borrowed_body(body.H[i], body.P[i], body.wr[i], body.acc[i]),
-            Plant(plant.veh[i], plant.rot[i], plant.env[i]),
-            Drive(drive.held[i], drive.wcmd[i]),
-            Law(law.fns, law.p[i], law.x[i], law.inp[i], law.stage, law.ideal, law.energy),
-            h, nsub, contact[i], wk,
+            Body(borrow(body.H[i]), borrow(body.P[i]), borrow(body.wr[i]), borrow(body.acc[i])),
+            Plant(borrow(plant.veh[i]), borrow(plant.rot[i]), borrow(plant.env[i])),
+            Drive(borrow(drive.held[i]), borrow(drive.wcmd[i])),
+            Law(law.fns, borrow(law.p[i]), borrow(law.x[i]), law.inp[i], law.stage, law.ideal,
+                law.energy),
+            h, nsub, borrow(contact[i]), borrow(wk),
         )  # fmt: skip
 
 

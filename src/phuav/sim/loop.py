@@ -41,11 +41,17 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from phuav._jit import JIT, borrow, core, inline_core, local
+from phuav._jit import JIT, borrow, core, inline_core, local, quiet_first_class_functions
 from phuav._layout import Layout
 from phuav.lie.se3 import _mul4_into
 from phuav.model.dynamics import _twist_into
-from phuav.model.environment import _gust_advance, _sensed_body_wrench, _sensor_read_into
+from phuav.model.environment import (
+    CI,
+    CONTACT_SIZE,
+    _gust_advance,
+    _sensed_body_wrench,
+    _sensor_read_into,
+)
 from phuav.model.sensing import _measure_into
 from phuav.model.vehicle import AL, _allocate_into
 from phuav.sim import kernel as K
@@ -128,7 +134,7 @@ LOG = Layout(
         ("P", 6, "kg m^2/s, kg m/s", "momentum"),
         ("acc", K.ACC_SIZE, "J", "energy integrals (kernel.ACC)"),
         ("E_ref", 1, "J", "energy injected by the set-point / controller state"),
-        ("contact", 7, "N, W", "contact state (environment.CONTACT)"),
+        ("contact", CONTACT_SIZE, "N, W", "contact state (environment.CONTACT)"),
         ("W_des", 6, "N m, N", "desired wrench"),
         ("dW", 6, "N m, N", "ΔW_c"),
         ("W_act", 6, "N m, N", "rotor wrench"),
@@ -246,7 +252,7 @@ def _tick_begin(k, ref, rtw, v, q, fns, gp, nz):
         for b in range(3):
             p_tip[a] += v.H[a, b] * veh[V.r_E + b]
     v.Y[Y.f_meas] = _sensor_read_into(
-        q.env, v.contact[4:7], p_tip, gp[G.sensor_bias : G.sensor_bias + 6],
+        q.env, v.contact[CI.F : CI.F + 3], p_tip, gp[G.sensor_bias : G.sensor_bias + 6],
         gp[G.sensor_sig : G.sensor_sig + 2], gp[G.nz_sensor : G.nz_sensor + 2], nz,
         gp[G.sensor_alpha], k == 0, S_[S.y : S.y + 6],
     )  # fmt: skip
@@ -330,7 +336,7 @@ def _write_log(slot, v, lg, Hp, i):
     for j in range(K.ACC_SIZE):
         row[LG_.acc + j] = v.acc[j]
     row[LG_.E_ref] = v.S[S.E_ref]
-    for j in range(7):
+    for j in range(CONTACT_SIZE):
         row[LG_.contact + j] = v.contact[j]
     row[LG_.f_meas] = v.Y[Y.f_meas]
     row[LG_.H_p] = Hp  # the controller's potential, 0 without one
@@ -400,7 +406,7 @@ def _tick_end(k, i, status, v, q, fns, gp, nz, lg):
         S_[S.bal0] = en[EN.balance]
         S_[S.balp0] = en[EN.balance_phys]
     _stats_update(
-        v.ST, v.sat_time, t, H_CS, HID, v.contact[0], slo, shi, 0.0 if last else dt_c, energy,
+        v.ST, v.sat_time, t, H_CS, HID, v.contact[CI.F_n], slo, shi, 0.0 if last else dt_c, energy,
         en[EN.balance] - S_[S.bal0], en[EN.H_cl],
     )  # fmt: skip
     slot = _log_slot(k, last, gp)
@@ -455,7 +461,55 @@ def _run_block(span, refs, noise, bt, pr, fns, gp, lg):
 
 def run_block_serial(k0, k1, refs, noise, bt, pr, fns, gp, lg):
     """Ticks k0 .. k1 − 1 of every running vehicle, on this thread."""
-    _run_block((k0, k1, 0, bt.H.shape[0]), refs, noise, bt, pr, fns, gp, lg)
+    _run_block_bound((k0, k1, 0, bt.H.shape[0]), refs, noise, bt, pr, fns, gp, lg)
+
+
+class Bound:
+    """A compiled driver called without numba's per-call typing.
+
+    numba types every argument at every call; for the named tuples of arrays
+    this loop takes that is ~0.5 ms (a Python path per array), as much as
+    hundreds of physics steps.  A :class:`Bound` resolves the compiled entry
+    point once per *kind* of arguments (dtype, rank, layout and writability of
+    every array, named tuples included) and calls it directly; the kind of a
+    named tuple is computed once per object (the loop reuses a run's tuples).
+    """
+
+    def __init__(self, dispatcher):
+        self.dispatcher = dispatcher
+        self.entries = {}
+        self.seen = {}
+
+    def _kind(self, a):
+        if isinstance(a, np.ndarray):
+            return (a.dtype.str, a.ndim, a.flags.c_contiguous, a.flags.writeable)
+        if isinstance(a, tuple):
+            hit = self.seen.get(id(a))
+            if hit is not None and hit[0] is a:
+                return hit[1]
+            k = (type(a).__name__, tuple(self._kind(x) for x in a))
+            if len(self.seen) > 256:
+                self.seen.clear()
+            self.seen[id(a)] = (a, k)  # the reference keeps the id from being reused
+            return k
+        if isinstance(a, (bool, np.bool_)):
+            return "bool"
+        if isinstance(a, (int, np.integer)):
+            return "int"
+        if isinstance(a, (float, np.floating)):
+            return "float"
+        return type(a).__name__  # a first-class function: its class names its signature
+
+    def __call__(self, *args):
+        key = tuple(self._kind(a) for a in args)
+        entry = self.entries.get(key)
+        if entry is None:
+            import numba
+
+            with quiet_first_class_functions():
+                entry = self.dispatcher.compile(tuple(numba.typeof(a) for a in args))
+            self.entries[key] = entry
+        return entry(*args)
 
 
 _POOL = None
@@ -482,7 +536,7 @@ def run_block_parallel(k0, k1, refs, noise, bt, pr, fns, gp, lg):
         return
     cuts = [N * j // n for j in range(n + 1)]
     jobs = [
-        _pool().submit(_run_block, (k0, k1, a, b), refs, noise, bt, pr, fns, gp, lg)
+        _pool().submit(_run_block_bound, (k0, k1, a, b), refs, noise, bt, pr, fns, gp, lg)
         for a, b in zip(cuts[:-1], cuts[1:])
     ]
     for job in jobs:
@@ -490,7 +544,7 @@ def run_block_parallel(k0, k1, refs, noise, bt, pr, fns, gp, lg):
 
 
 @njit(**JIT)
-def begin_serial(k, b, refs, noise, bt, pr, fns, gp):
+def _begin(k, b, refs, noise, bt, pr, fns, gp):
     """:func:`_tick_begin` of tick k for every running vehicle (``b``: the
     tick's row of the block's noise; ``refs`` the tick's set-points)."""
     for i in range(bt.H.shape[0]):
@@ -502,7 +556,7 @@ def begin_serial(k, b, refs, noise, bt, pr, fns, gp):
 
 
 @njit(**JIT)
-def law_serial(bt, pr, fns, gp):
+def _law(bt, pr, fns, gp):
     """:func:`_tick_law` for every running vehicle (a compiled controller between
     Python steps: a reference given as a function of time, a Python environment)."""
     for i in range(bt.H.shape[0]):
@@ -513,7 +567,7 @@ def law_serial(bt, pr, fns, gp):
 
 
 @njit(**JIT)
-def end_serial(k, b, noise, bt, pr, fns, gp, lg):
+def _end(k, b, noise, bt, pr, fns, gp, lg):
     """:func:`_tick_end` of tick k for every running vehicle."""
     for i in range(bt.H.shape[0]):
         if bt.S[i, S.stop] >= 0:
@@ -521,3 +575,10 @@ def end_serial(k, b, noise, bt, pr, fns, gp, lg):
         wk = np.empty((K.WK_SIZE, bt.wr.shape[1]))
         v, q = _one(i, bt, pr, wk)
         bt.status[i] = _tick_end(k, i, bt.status[i], v, q, fns, gp, noise[b, :, i], lg)
+
+
+_run_block_bound = Bound(_run_block)
+#: The Python-driven tick's compiled parts, for every running vehicle.
+begin_serial = Bound(_begin)
+law_serial = Bound(_law)
+end_serial = Bound(_end)

@@ -171,7 +171,7 @@ class Result:
     ``HID`` set-point, ``lam``/``lam_cmd`` actual/commanded thrusts (N),
     ``pwm`` commanded PWM %, ``W_des`` desired wrench, ``W_act`` achieved
     rotor wrench, ``dW`` ΔW_c (Remark 3), ``acc`` energy integrals (see
-    :mod:`phuav._kernel`), ``contact`` (F_n, wall power, dissipation, wind
+    :mod:`phuav.sim.kernel`), ``contact`` (F_n, wall power, dissipation, wind
     power), ``f_meas`` force-sensor reading, ``sat_lo``/``sat_hi`` flags, and
     the derived energies ``E_kin``, ``H_p``, ``H_cl``, ``V_wall``, ``E_ref``,
     ``balance`` (closed-loop energy-balance residual) and ``balance_phys``.

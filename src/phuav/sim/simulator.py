@@ -3,7 +3,7 @@
 A run alternates, at the controller rate (default 100 Hz, zero-order hold):
 
 1. the estimator turns the true state into what the controller sees
-   (:mod:`phuav.sensing`);
+   (:mod:`phuav.model.sensing`);
 2. the controller returns the desired body wrench W_des and its next state
    (the interface of :mod:`phuav.control.interface`: compiled functions, or
    a Python object);
@@ -37,7 +37,7 @@ its potential and dissipation (EB-PBC, SplitPD with isotropic attitude gain) ::
 with ``H_cl = ½ Pᵀ I⁻¹ P + H_p + (m − m̂) g z`` (the last term is zero unless
 the controller's mass m̂ differs from the vehicle's), ``E_ref`` the energy
 injected by moving the set-point (H_p jumps at the ticks where Ψ_D moves), and
-the others the kernel's integrals (:mod:`phuav._kernel`); ``E_mismatch``
+the others the kernel's integrals (:mod:`phuav.sim.kernel`); ``E_mismatch``
 holds all of ∫ Tᵀ (W_act − W_cl) dt, and its part due to the allocation's
 clipping alone, ∫ Tᵀ ΔW_c dt, is reported as ``E_saturation``.  For any controller
 the physical balance ``H − E_act − E_wind − E_ext + E_wall_work = const``
@@ -140,7 +140,7 @@ class Simulator:
     reference : the desired pose H^I_D, a (4, 4) array or a function of time
         returning (4, 4) or (N, 4, 4).
     environment : wall, wind and user wrench (:class:`Environment`).
-    timing, sensing : see :mod:`phuav.sensing`.
+    timing, sensing : see :mod:`phuav.model.sensing`.
     ideal : evaluate the compiled controller's law continuously, perfect actuation.
     n : batch size when a single vehicle and controller are given.
     allocation_model : the vehicle the flight stack believes it flies (its M
@@ -240,7 +240,7 @@ class Simulator:
 
         ``record="full"`` logs every ``log_every``-th controller tick;
         ``record="summary"`` logs only the first and last ticks and keeps the
-        headline numbers (:class:`~phuav.results.RunStats`, energy balance
+        headline numbers (:class:`~phuav.sim.results.RunStats`, energy balance
         included) tick by tick, so that large batches fit in memory.
 
         Returns a :class:`Result`; a run whose state diverges stops at once
