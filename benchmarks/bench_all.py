@@ -27,17 +27,28 @@ Asserts nothing.  Figures are medians of the repeats given in the table, after a
 (compile or load numba's cache).  Every benchmark scenario (built-in EB-PBC, set-point
 known in advance, no Python environment) runs compiled end to end: ``Simulator.run``
 packs the arrays, then calls ``phuav.sim.loop.run_block_serial``/``run_block_parallel``
-once per block of many controller ticks, then builds the Result.  A spy
-(``bench_kernel.LoopSpy``) stands in for ``run_block_*`` during a run and times each
-call.  Hence the two kinds of "compiled" figure:
+once per block of many controller ticks, then builds the Result.  Since the open-core
+redesign these two are plain Python drivers, ``(k0, k1, refs, noise, bt, pr, fns, gp,
+lg)``, around one compiled ``_run_block`` that calls the controller's compiled functions
+through function pointers; ``run_block_parallel`` splits the vehicles over
+``numba.get_num_threads()`` threads (a thread pool) instead of numba's ``prange``.  A spy
+(``bench_kernel.LoopSpy``) stands in for both during a run and times each call (a nested
+``run_block_serial`` inside ``run_block_parallel``, as at N = 1, counts once).  Hence the
+two kinds of "compiled" figure:
 
 - "compiled loop": the time inside the ``run_block_*`` calls, i.e. the whole closed loop
   at every tick: set-point, estimator (noise, latency), EB-PBC law, allocation, wall
-  sensor, gusts, running statistics and energy balance, log, and the physics;
-- "kernel only": ``phuav.sim.kernel.advance_serial``, the physics alone (RKMK4 steps with
-  motor lag, wall and wind), timed on arguments built from a ``run_block`` call's arrays
-  after a short run (the state, the last tick's rotor commands and held inputs), each
-  repeat restarting from a copy of that state, ``nsub`` steps per call.
+  sensor, gusts, running statistics and energy balance, log, and the physics (and the
+  drivers' own few microseconds of Python per call: argument kinds, thread pool);
+- "kernel only": ``phuav.sim.kernel.advance_serial(body, plant, drive, law, h, nsub,
+  status, contact)``, the physics alone (RKMK4 steps with motor lag, wall and wind; the
+  controller's compiled law at every stage, as in a run), timed on arguments built from
+  a ``run_block`` call's arrays after a short run (the state, the last tick's rotor
+  commands ``bt.Yr[:, YR.w_cmd]``, held inputs and stage input record ``bt.inp[:, 1]``),
+  each repeat restarting from a copy of that state, ``nsub`` steps per call, called as a
+  user would, through numba's dispatcher (which types the named tuples at every call);
+  the details give the same calls through ``phuav.sim.loop.Bound`` (the loop's own way
+  to call compiled code without that typing).  ``advance_parallel`` no longer exists.
 
 "Py/tick" is the run's time outside the compiled loop (setup, noise draws between
 blocks, Result) per controller tick; "setup" is the time before the first ``run_block``
@@ -71,7 +82,7 @@ import numba
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_kernel import LoopSpy, capture, time_kernel  # noqa: E402
+from bench_kernel import LoopSpy, arrays, capture, time_kernel  # noqa: E402
 
 from phuav.app.schema import build, load_scenario  # noqa: E402
 from phuav.sim import kernel as K  # noqa: E402
@@ -275,18 +286,22 @@ class Bench:
         for label, scen in (("free flight", "free-flight"), ("wall contact", "wall")):
             sim, H0, T0 = make_sim(scen)
             args, snap = capture(sim, H0, T0, 3)  # the state at tick 3
+            bound = L.Bound(K.advance_serial)  # the loop's call without per-call typing
             for nsub, what in ((10, "one 100 Hz tick per call"), (1000, "1 s per call")):
                 t, steps = time_kernel(K.advance_serial, args, snap, nsub)
+                tb, _ = time_kernel(bound, args, snap, nsub)
                 self.row(
                     1,
-                    "1 vehicle, physics kernel only (_kernel.advance_serial)",
+                    "1 vehicle, physics kernel only (sim.kernel.advance_serial)",
                     f"{label}, nsub = {nsub} ({what}), rotor commands held",
                     rate(steps / t),
-                    details=f"{t / steps * 1e6:.2f} us/step; physics alone, no controller"
-                    + ("; with one Python call per 10 steps" if nsub == 10 else ""),
+                    details=f"{t / steps * 1e6:.2f} us/step; physics alone, no controller tick"
+                    + ("; with one Python call per 10 steps" if nsub == 10 else "")
+                    + f"; through loop.Bound {rate(steps / tb)} ({tb / steps * 1e6:.2f} us/step)",
                     repeats=f"median of 5 x {steps} steps",
                 )
                 self.fig[f"kernel {label} {nsub}"] = steps / t
+                self.fig[f"kernel bound {label} {nsub}"] = steps / tb
             dur = 2.0
             time_run(sim, H0, T0, 0.05, 1, "full")  # warm-up
             r = time_run(sim, H0, T0, dur, reps, "full")
@@ -686,7 +701,7 @@ def memory_probe(N, duration):
     peak = rss[1] if rss and how.startswith("VmHWM") else None
     if peak is None:
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    nbytes = sum(x.nbytes for x in seen[0] if isinstance(x, np.ndarray))
+    nbytes = sum(x.nbytes for x in arrays(seen[0]))  # through Batch, Params, Logs, Refs
     out = {"N": N, "base_kb": base, "peak_kb": peak, "growth_kb": peak - base, "how": how}
     print(json.dumps(out | {"nbytes": nbytes, "wall_s": wall}))
 

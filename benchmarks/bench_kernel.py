@@ -1,19 +1,28 @@
 """The physics kernel alone: µs per physics step and heap allocations per step.
 
-``python benchmarks/bench_kernel.py`` times ``phuav.sim.kernel.advance_serial`` and
-``advance_parallel``, the pure physics (RKMK4 steps with motor lag, wall and wind;
-no controller, estimator, allocation or statistics), for four states (free flight
-and pushing the wall, each with real and ideal actuation), for one vehicle and for
-a batch of 1000 (the same state, slightly spread), with ``nsub`` = 10 (one 100 Hz
-tick at 1 ms) and 1000 steps per kernel call.  Figures are the fastest of several
-repeats (the least disturbed by other processes).
+``python benchmarks/bench_kernel.py`` times ``phuav.sim.kernel.advance_serial``, the
+pure physics (RKMK4 steps with motor lag, wall and wind; no controller tick,
+estimator, allocation or statistics: the controller's compiled ``wrench`` is still
+evaluated at every stage, for ``E_mismatch`` or the ideal loop, as in a run), for four
+states (free flight and pushing the wall, each with real and ideal actuation), for one
+vehicle and for a batch of 1000 (the same state, slightly spread), with ``nsub`` = 10
+(one 100 Hz tick at 1 ms) and 1000 steps per kernel call.  Figures are the fastest of
+several repeats (the least disturbed by other processes).
 
-``Simulator.run`` no longer calls the kernel itself: with the built-in EB-PBC it runs
+The kernel takes named tuples of batch arrays since the open-core redesign:
+``K.advance_serial(body, plant, drive, law, h, nsub, status, contact)`` with
+``K.Body(H, P, wr, acc)``, ``K.Plant(veh, rot, env)``, ``K.Drive(held, wcmd)`` and
+``K.Law(fns, p, x, inp, stage, ideal, energy)``.  ``advance_parallel`` no longer
+exists (vehicles run in parallel only in the compiled loop, whose
+``run_block_parallel`` splits them over threads), so its columns are gone.
+
+``Simulator.run`` does not call the kernel itself: with a compiled controller it runs
 whole blocks of ticks in ``phuav.sim.loop.run_block_serial``/``run_block_parallel``
-(the compiled closed loop).  The kernel's arguments are therefore built from the
-arrays of such a call (:class:`LoopSpy`, :func:`kernel_args`): ``Simulator.run`` of a
-scenario up to a tick leaves in them the state at that tick with that tick's rotor
-commands and held inputs, exactly what the kernel would be given next.
+(plain Python drivers around the compiled ``_run_block``).  The kernel's arguments
+are therefore built from the arrays of such a call (:class:`LoopSpy`,
+:func:`kernel_args`): ``Simulator.run`` of a scenario up to a tick leaves in them the
+state at that tick with that tick's rotor commands, held inputs and controller input
+record, exactly what the kernel would be given next.
 
 This module also holds the helpers ``bench_all.py`` (``make bench``) shares.
 
@@ -32,18 +41,24 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from numba.core.errors import NumbaExperimentalFeatureWarning
 
 from phuav.app.schema import build, load_scenario
 from phuav.sim import kernel as K
 from phuav.sim import loop as L
 
+# numba warns that first-class functions (the controller's, in K.Law) are experimental;
+# phuav.control.interface silences it, but only for as long as its import's filter lives
+warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
+
 REPEATS = 7
-#: the kernel's parameters, in order, and those it writes
+#: the kernel's parameters, in order: (body, plant, drive, law, h, nsub, status, contact)
 _ARGS = list(inspect.signature(K.advance_serial.py_func).parameters)
-NSUB, STATUS = _ARGS.index("nsub"), _ARGS.index("status")
-MUTABLE = tuple(_ARGS.index(k) for k in ("H", "P", "wr", "acc", "status", "contact"))
-#: the compiled loop's parameters, in order
-_BLOCK = list(inspect.signature(L.run_block_serial.py_func).parameters)
+NSUB, STATUS, CONTACT = (_ARGS.index(k) for k in ("nsub", "status", "contact"))
+BODY = _ARGS.index("body")
+#: the compiled loop's drivers' parameters, in order: (k0, k1, refs, noise, bt, pr, fns, gp, lg)
+_BLOCK = list(inspect.signature(L.run_block_serial).parameters)
+GP = _BLOCK.index("gp")  # its settings: args[-2] (the log ``lg`` is last)
 #: (label, scenario, ideal, tick at which the state is taken)
 CASES = [
     ("free flight, real", "free-flight", False, 50),
@@ -62,6 +77,10 @@ class LoopSpy:
     k0 .. k1 − 1 of each block, less the run's last tick n_ticks, which steps nothing).
     With ``capture=True`` it keeps the last call's arguments (``args``): the run's own
     arrays, which hold the run's final state once it has returned.
+
+    ``run_block_parallel`` calls ``run_block_serial`` itself when there is one thread's
+    worth of vehicles (N = 1): such a nested call is part of the outer one and is not
+    counted again.
     """
 
     NAMES = ("run_block_serial", "run_block_parallel")
@@ -71,20 +90,28 @@ class LoopSpy:
         self.capture = capture
         self.t, self.calls, self.ticks = 0.0, 0, 0
         self.first = self.last = self.args = self.kind = None
+        self._depth = 0
 
     def _wrap(self, name):
         fn = self.real[name]
 
         def call(*a):
+            if self._depth:  # inside a call already being timed
+                fn(*a)
+                return
+            self._depth += 1
             t0 = time.perf_counter()
             if self.first is None:
                 self.first = t0
-            fn(*a)
+            try:
+                fn(*a)
+            finally:
+                self._depth -= 1
             self.last = time.perf_counter()
             self.t += self.last - t0
             self.calls += 1
-            k0, k1, gp = a[0], a[1], a[-1]
-            self.ticks += max(0, min(k1, int(gp[L.G_NTICKS])) - k0)
+            k0, k1, gp = a[0], a[1], a[GP]
+            self.ticks += max(0, min(k1, int(gp[L.G.nticks])) - k0)
             self.kind = name
             if self.capture:
                 self.args = a
@@ -96,7 +123,7 @@ class LoopSpy:
             setattr(L, n, self._wrap(n))
         return self
 
-    def __exit__(self, *exc):  # restore the real compiled loop
+    def __exit__(self, *exc):  # restore the real drivers
         for n, fn in self.real.items():
             setattr(L, n, fn)
 
@@ -108,25 +135,61 @@ class LoopSpy:
             )
 
 
+def arrays(x):
+    """The distinct numpy arrays in x (an array, or nested tuples such as Batch, Params)."""
+    out, seen = [], set()
+
+    def walk(a):
+        if isinstance(a, np.ndarray):
+            if id(a) not in seen:
+                seen.add(id(a))
+                out.append(a)
+        elif isinstance(a, tuple):
+            for b in a:
+                walk(b)
+
+    walk(x)
+    return out
+
+
 def kernel_args(block_args):
-    """``K.advance_*``'s arguments from a ``run_block`` call's (the same arrays; the
-    rotor commands made contiguous; ``nsub`` the run's substeps)."""
+    """``K.advance_serial``'s arguments from a ``run_block`` call's, as the loop builds
+    them for a tick's physics: the same state and parameter arrays, the tick's rotor
+    commands ``bt.Yr[:, YR.w_cmd]`` made contiguous, the controller's stage input record
+    ``bt.inp[:, 1]`` (the tick's reference and sensed wrench) as a contiguous copy, and
+    h, nsub and the flags from the loop's settings ``gp``."""
     b = dict(zip(_BLOCK, block_args))
-    gp = b["gp"]
-    src = b | {
-        "HID": b["HIDc"],
-        "wcmd": np.ascontiguousarray(b["Yr"][:, L.YR_WCMD]),
-        "h": float(gp[L.G_H]),
-        "nsub": int(gp[L.G_NSUB]),
-        "ideal": bool(gp[L.G_IDEAL]),
-        "has_ctrl": bool(gp[L.G_HASCTRL]),
+    bt, pr, gp = b["bt"], b["pr"], b["gp"]
+    law = K.Law(
+        b["fns"],
+        pr.p,
+        bt.x,
+        np.ascontiguousarray(bt.inp[:, 1]),
+        bool(gp[L.G.stage] > 0.5),
+        bool(gp[L.G.ideal] > 0.5),
+        bool(gp[L.G.energy] > 0.5),
+    )
+    src = {
+        "body": K.Body(bt.H, bt.P, bt.wr, bt.acc),
+        "plant": K.Plant(pr.veh, pr.rot, pr.env),
+        "drive": K.Drive(bt.held, np.ascontiguousarray(bt.Yr[:, L.YR.w_cmd])),
+        "law": law,
+        "h": float(gp[L.G.h]),
+        "nsub": int(gp[L.G.nsub]),
+        "status": bt.status,
+        "contact": bt.contact,
     }
     return [src[k] for k in _ARGS]
 
 
+def mutable(args):
+    """The arrays the kernel writes (the Body's, status, contact), in a fixed order."""
+    return [*args[BODY], args[STATUS], args[CONTACT]]
+
+
 def snapshot(args):
     """Copies of the arrays the kernel writes, to start every repeat from."""
-    return [args[i].copy() for i in MUTABLE]
+    return [a.copy() for a in mutable(args)]
 
 
 def capture(sim, H0, T0, ticks):
@@ -140,8 +203,8 @@ def capture(sim, H0, T0, ticks):
 
 def with_state(args, snap, nsub):
     """The arguments with the snapshot's state restored in place and ``nsub`` steps."""
-    for i, s in zip(MUTABLE, snap):
-        args[i][...] = s
+    for a, s in zip(mutable(args), snap):
+        a[...] = s
     return [*args[:NSUB], nsub, *args[NSUB + 1 :]]
 
 
@@ -199,32 +262,42 @@ def case_args(scenario, ideal, tick):
     return capture(dataclasses.replace(sim, n=None, parallel=False), H0, T0, tick)
 
 
+def _repeat(x, n):
+    """x (an array or a named tuple of them; anything else as is) n times along axis 0."""
+    if isinstance(x, np.ndarray):
+        return np.ascontiguousarray(np.repeat(x, n, axis=0))
+    if isinstance(x, tuple) and hasattr(x, "_fields") and not isinstance(x, K.Law):
+        return type(x)(*(_repeat(a, n) for a in x))
+    if isinstance(x, K.Law):  # fns and the flags are shared by the batch
+        return x._replace(p=_repeat(x.p, n), x=_repeat(x.x, n), inp=_repeat(x.inp, n))
+    return x
+
+
 def batch(args, snap, n):
     """The same vehicle n times, positions and momenta spread by ~1 mm, 1e-3."""
     rng = np.random.default_rng(0)
-    a = [
-        np.ascontiguousarray(np.repeat(x, n, axis=0)) if isinstance(x, np.ndarray) else x
-        for x in args
-    ]
+    a = [_repeat(x, n) for x in args]
     s = [np.ascontiguousarray(np.repeat(x, n, axis=0)) for x in snap]
     s[0][:, :3, 3] += rng.normal(0.0, 1e-3, (n, 3))
     s[1] += rng.normal(0.0, 1e-3, s[1].shape)
-    for i, x in zip(MUTABLE, s):
-        a[i] = x.copy()
+    for dst, src in zip(mutable(a), s):
+        dst[...] = src
     return a, s
 
 
 def fresh(args, snap, nsub):
+    """The arguments with fresh copies of the snapshot's state and ``nsub`` steps."""
     a = list(args)
-    for i, s in zip(MUTABLE, snap):
-        a[i] = s.copy()
+    c = [x.copy() for x in snap]
+    a[BODY] = K.Body(*c[:4])
+    a[STATUS], a[CONTACT] = c[4], c[5]
     a[NSUB] = nsub
     return a
 
 
 def us_per_step(fn, args, snap, nsub, steps):
     """Fastest µs per vehicle-step over repeats of `steps` steps from the captured state."""
-    n = args[0].shape[0]
+    n = args[BODY].H.shape[0]
     calls = max(1, steps // nsub)
     fn(*fresh(args, snap, nsub))  # warm-up (compile or load the cache)
     best = np.inf
@@ -240,14 +313,11 @@ def us_per_step(fn, args, snap, nsub, steps):
 
 
 def run_fixed(args, snap, calls=50):
-    """States after `calls` kernel calls (serial and parallel), for --save/--check."""
-    out = []
-    for fn in (K.advance_serial, K.advance_parallel):
-        a = fresh(args, snap, args[NSUB] or 10)
-        for _ in range(calls):
-            fn(*a)
-        out += [a[i].copy() for i in MUTABLE]
-    return out
+    """States after `calls` kernel calls, for --save/--check."""
+    a = fresh(args, snap, args[NSUB] or 10)
+    for _ in range(calls):
+        K.advance_serial(*a)
+    return [x.copy() for x in mutable(a)]
 
 
 def main():
@@ -258,39 +328,28 @@ def main():
     opt = ap.parse_args()
     steps1, stepsN = (1000, 20) if opt.quick else (2000, 50)
     rows, notes, states = [], [], {}
+    fn = K.advance_serial
     for label, scenario, ideal, tick in CASES:
         args, snap = case_args(scenario, ideal, tick)
         big = batch(args, snap, 1000)
         states[label + " N=1"] = run_fixed(args, snap)
         states[label + " N=7"] = run_fixed(*batch(args, snap, 7))
-        row = [label]
-        for fn in (K.advance_serial, K.advance_parallel):
-            row += [
+        rows.append(
+            [
+                label,
                 f"{us_per_step(fn, args, snap, 10, steps1):.3f}",
                 f"{us_per_step(fn, args, snap, 1000, steps1):.3f}",
                 f"{us_per_step(fn, *big, 10, stepsN):.3f}",
             ]
-        rows.append(row)
-        al = allocations(K.advance_serial, args, snap)
+        )
+        al = allocations(fn, args, snap)
         if al is not None:
             notes.append(
                 f"{label}: {al[0]:.2f} NRT heap allocations per physics step "
                 f"(+{al[1]} per kernel call, N = 1)"
             )
     print("physics kernel alone: µs per vehicle and physics step (physics_dt = 1 ms)\n")
-    table(
-        [
-            "case",
-            "serial N=1 nsub=10",
-            "nsub=1000",
-            "N=1000",
-            "parallel N=1 nsub=10",
-            "nsub=1000",
-            "N=1000",
-        ],
-        rows,
-        left=1,
-    )
+    table(["case", "serial N=1 nsub=10", "nsub=1000", "N=1000 nsub=10"], rows, left=1)
     print("\n".join("  " + n for n in notes))
     if opt.save:
         np.savez(opt.save, **{f"{k}|{i}": x for k, v in states.items() for i, x in enumerate(v)})
