@@ -229,7 +229,7 @@ GOOD = dict(K_t=PAPER_K_T, K_o=np.diag([0.5, 0.8, 1.1]), K_d=PAPER_K_D, mass=MAS
         (dict(K_t=[[12.0, 0.5, 0.0], [0.0, 12.0, 0.0], [0.0, 0.0, 12.0]]), "K_t must be symmetric"),
         (dict(K_o=np.diag([1.0, -0.2, 1.0])), r"K_o .*eigenvalue -0\.2 along axis \[-?0\.0, -?1"),
         (dict(K_d=np.diag([3.6, 3.5, 2.1, 7.0, 7.0, -1.0])), "K_d must be positive definite"),
-        (dict(K_t=np.eye(2)), r"K_t must be a 3x3 .*shape \(2, 2\)"),
+        (dict(K_t=np.eye(2)), r"K_t must have 3 entries .*or be a 3x3 matrix .*shape \(2, 2\)"),
         (dict(K_t=[[np.nan, 0, 0], [0, 1, 0], [0, 0, 1]]), "K_t contains NaN"),
         (dict(K_o=None), "exactly one of K_o"),
         (dict(G_o=np.eye(3)), "exactly one of K_o"),
