@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from phuav._jit import core, gufunc
+from phuav._jit import core, gufunc, inline_core, local
 from phuav.model.constants import GRAVITY
 
 __all__ = ["hamiltonian", "kinetic_energy", "momentum_rhs", "twist_from_momentum"]
@@ -53,14 +53,27 @@ def _pdot_into(m, g, R, P, T, W, Pdot):
 
 
 @core
+def _kinetic_into(Jinv, m, P, T):
+    """½ Pᵀ I⁻¹ P (14), the kinetic co-energy; fills the twist T = I⁻¹ P too."""
+    _twist_into(Jinv, m, P, T)
+    ek = 0.0
+    for a in range(6):
+        ek += P[a] * T[a]
+    return 0.5 * ek
+
+
+@core
 def _hamiltonian(Jinv, m, g, H, P):
     """H = ½ Pᵀ I⁻¹ P + m ξ_z g (14)."""
-    e = 0.0
-    for i in range(3):
-        s = Jinv[i, 0] * P[0] + Jinv[i, 1] * P[1] + Jinv[i, 2] * P[2]
-        e += 0.5 * P[i] * s
-        e += 0.5 * P[i + 3] * P[i + 3] / m
-    return e + m * g * H[2, 3]
+    T = local(6)
+    return _kinetic_into(Jinv, m, P, T) + m * g * H[2, 3]
+
+
+@inline_core
+def _tip_into(H, r, out):
+    """The position ξ + R r of a point r of Ψ_B in Ψ_I (the end-effector tip)."""
+    for a in range(3):
+        out[a] = H[a, 3] + H[a, 0] * r[0] + H[a, 1] * r[1] + H[a, 2] * r[2]
 
 
 def _inertia_parts(inertia):

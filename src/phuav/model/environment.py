@@ -34,6 +34,7 @@ from phuav._jit import core, inline_core, local
 from phuav._layout import Layout
 from phuav.lie.se3 import _cross_into
 from phuav.model.checks import finite, nonneg
+from phuav.model.dynamics import _tip_into
 
 __all__ = ["Wall", "Wind", "ForceSensor", "Environment", "ENV", "CONTACT"]
 
@@ -230,6 +231,9 @@ def contact_force(env, H, T, r_E, wind, F_B, out):
         vI0 = H[0, 0] * vb0 + H[0, 1] * vb1 + H[0, 2] * vb2
         vI1 = H[1, 0] * vb0 + H[1, 1] * vb1 + H[1, 2] * vb2
         vI2 = H[2, 0] * vb0 + H[2, 1] * vb1 + H[2, 2] * vb2
+        # the tip ξ + R r_E, as dynamics._tip_into, written out here: through a
+        # stack array LLVM contracts it differently (1 ulp in a few wall-push
+        # contact forces), and the built-in logs are kept byte-identical
         p0 = H[0, 3] + H[0, 0] * rx + H[0, 1] * ry + H[0, 2] * rz
         p1 = H[1, 3] + H[1, 0] * rx + H[1, 1] * ry + H[1, 2] * rz
         p2 = H[2, 3] + H[2, 0] * rx + H[2, 1] * ry + H[2, 2] * rz
@@ -293,10 +297,11 @@ def contact_force(env, H, T, r_E, wind, F_B, out):
 @core
 def _gap(env, H, r_E):
     """Penetration d = n·(p_w − p_E) of the tip into the wall (> 0 in contact)."""
+    p = local(3)
+    _tip_into(H, r_E, p)
     d = 0.0
     for a in range(3):
-        p = H[a, 3] + H[a, 0] * r_E[0] + H[a, 1] * r_E[1] + H[a, 2] * r_E[2]
-        d += env[E.normal + a] * (env[E.point + a] - p)
+        d += env[E.normal + a] * (env[E.point + a] - p[a])
     return d
 
 

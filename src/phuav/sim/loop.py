@@ -44,7 +44,7 @@ from numba import njit
 from phuav._jit import JIT, borrow, core, inline_core, local, quiet_first_class_functions
 from phuav._layout import Layout
 from phuav.lie.se3 import _mul4_into
-from phuav.model.dynamics import _twist_into
+from phuav.model.dynamics import _tip_into, _twist_into
 from phuav.model.environment import (
     CI,
     CONTACT_SIZE,
@@ -247,10 +247,7 @@ def _tick_begin(k, ref, rtw, v, q, fns, gp, nz):
                       Jinv, v.contact)  # fmt: skip
     # the wall sensor
     p_tip = local(3)
-    for a in range(3):
-        p_tip[a] = v.H[a, 3]
-        for b in range(3):
-            p_tip[a] += v.H[a, b] * veh[V.r_E + b]
+    _tip_into(v.H, veh[V.r_E : V.r_E + 3], p_tip)
     v.Y[Y.f_meas] = _sensor_read_into(
         q.env, v.contact[CI.F : CI.F + 3], p_tip, gp[G.sensor_bias : G.sensor_bias + 6],
         gp[G.sensor_sig : G.sensor_sig + 2], gp[G.nz_sensor : G.nz_sensor + 2], nz,

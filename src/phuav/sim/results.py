@@ -17,7 +17,7 @@ from phuav._jit import JIT, core, local
 from phuav._layout import Layout
 from phuav.lie import se3
 from phuav.lie.se3 import _so3_log_into
-from phuav.model.dynamics import _twist_into
+from phuav.model.dynamics import _kinetic_into
 from phuav.model.environment import E, _gap
 from phuav.model.vehicle import per_vehicle
 from phuav.sim import kernel as K
@@ -460,13 +460,9 @@ def _energy_terms(H, P, acc, veh, env, c, out):
     T = local(6)
     m = veh[K.V.m]
     g = veh[K.V.g]
-    _twist_into(Jinv, m, P, T)
-    ek = 0.0
-    for a in range(6):
-        ek += P[a] * T[a]
-    ek *= 0.5
+    ek = _kinetic_into(Jinv, m, P, T)
     z = H[2, 3]
-    hphys = ek + m * g * z
+    hphys = ek + m * g * z  # (14), as dynamics._hamiltonian
     V = 0.0
     if env[E.wall] > 0.5:
         d = _gap(env, H, veh[K.V.r_E : K.V.r_E + 3])
