@@ -389,3 +389,12 @@ def test_python_driven_and_fused_compiled_loops_agree_bit_for_bit(betax):
     for key in ("H", "P", "acc", "W_des"):
         np.testing.assert_array_equal(stepped.series[key], fused.series[key], err_msg=key)
     assert L.run_block_serial is not None
+
+
+def test_a_finished_run_leaves_no_arrays_held_by_the_drivers(betax):
+    """The drivers' type cache (loop.Bound) holds a run's tuples only during the run."""
+    c = ebpbc(betax)
+    Simulator(betax, c, n=3, parallel=True).run(0.1, record="summary")
+    Simulator(betax, c, reference=lambda t: np.eye(4)).run(0.05)
+    for b in (L._run_block_bound, L.begin_serial, L.law_serial, L.end_serial):
+        assert not b.seen, b.dispatcher

@@ -485,8 +485,6 @@ class Bound:
             if hit is not None and hit[0] is a:
                 return hit[1]
             k = (type(a).__name__, tuple(self._kind(x) for x in a))
-            if len(self.seen) > 256:
-                self.seen.clear()
             self.seen[id(a)] = (a, k)  # the reference keeps the id from being reused
             return k
         if isinstance(a, (bool, np.bool_)):
@@ -496,6 +494,10 @@ class Bound:
         if isinstance(a, (float, np.floating)):
             return "float"
         return type(a).__name__  # a first-class function: its class names its signature
+
+    def release(self):
+        """Forget the run's tuples (and so free its arrays): at the end of a run."""
+        self.seen.clear()
 
     def __call__(self, *args):
         key = tuple(self._kind(a) for a in args)
@@ -579,3 +581,9 @@ _run_block_bound = Bound(_run_block)
 begin_serial = Bound(_begin)
 law_serial = Bound(_law)
 end_serial = Bound(_end)
+
+
+def release():
+    """Let go of the arrays of the run that just ended (:meth:`Bound.release`)."""
+    for b in (_run_block_bound, begin_serial, law_serial, end_serial):
+        b.release()

@@ -380,43 +380,50 @@ class Simulator:
         block = min(
             n_ticks + 1, max(1, 4_000_000 // per_tick), max(1, 20_000_000 // (N * tm.substeps))
         )
-        k0 = 0
-        while k0 <= n_ticks:
-            k1 = min(n_ticks + 1, k0 + block)
-            # each stream draws, tick by tick, (N, 3) per noise kind that is on
-            parts = [
-                st.rng.standard_normal((k1 - k0, st.n_kinds, N, 3)) for st in streams if st.n_kinds
-            ]
-            noise = np.concatenate(parts, axis=1) if parts else np.zeros((k1 - k0, 0, N, 3))
-            if fused:
-                run_block(k0, k1, refs, noise, bt, pr, fn_tuple, gp, lg)
-                if progress is not None:
-                    progress(min(k1, n_ticks) * dt_c)
-            else:
-                for k in range(k0, k1):
-                    t = times[k]
-                    if refs is not None:
-                        kr = k if refs.H.shape[0] > 1 else 0
-                        ref = L.Refs(refs.H[kr][None], refs.tw[kr][None])
-                    else:
-                        ref = self._reference_at(t)
-                    L.begin_serial(k, k - k0, ref, noise, bt, pr, fn_tuple, gp)
-                    if compiled:
-                        L.law_serial(bt, pr, fn_tuple, gp)
-                    else:
-                        W, x_next = pyc(bt.inp[:, 0], bt.x, N)
-                        bt.W[:] = W
-                        bt.x[:] = x_next
-                    if ext is not None:
-                        bt.ext[:] = np.broadcast_to(ext.wrench(t, H.copy(), bt.Tt.copy()), (N, 6))
-                    L.end_serial(k, k - k0, noise, bt, pr, fn_tuple, gp, lg)
-                    if progress is not None and k < n_ticks:
-                        progress(t + dt_c)
-                    if np.all(S[:, L.S.stop] >= 0):
-                        break
-            if np.all(S[:, L.S.stop] >= 0):
-                break
-            k0 = k1
+        try:
+            k0 = 0
+            while k0 <= n_ticks:
+                k1 = min(n_ticks + 1, k0 + block)
+                # each stream draws, tick by tick, (N, 3) per noise kind that is on
+                parts = [
+                    st.rng.standard_normal((k1 - k0, st.n_kinds, N, 3))
+                    for st in streams
+                    if st.n_kinds
+                ]
+                noise = np.concatenate(parts, axis=1) if parts else np.zeros((k1 - k0, 0, N, 3))
+                if fused:
+                    run_block(k0, k1, refs, noise, bt, pr, fn_tuple, gp, lg)
+                    if progress is not None:
+                        progress(min(k1, n_ticks) * dt_c)
+                else:
+                    for k in range(k0, k1):
+                        t = times[k]
+                        if refs is not None:
+                            kr = k if refs.H.shape[0] > 1 else 0
+                            ref = L.Refs(refs.H[kr][None], refs.tw[kr][None])
+                        else:
+                            ref = self._reference_at(t)
+                        L.begin_serial(k, k - k0, ref, noise, bt, pr, fn_tuple, gp)
+                        if compiled:
+                            L.law_serial(bt, pr, fn_tuple, gp)
+                        else:
+                            W, x_next = pyc(bt.inp[:, 0], bt.x, N)
+                            bt.W[:] = W
+                            bt.x[:] = x_next
+                        if ext is not None:
+                            bt.ext[:] = np.broadcast_to(
+                                ext.wrench(t, H.copy(), bt.Tt.copy()), (N, 6)
+                            )
+                        L.end_serial(k, k - k0, noise, bt, pr, fn_tuple, gp, lg)
+                        if progress is not None and k < n_ticks:
+                            progress(t + dt_c)
+                        if np.all(S[:, L.S.stop] >= 0):
+                            break
+                if np.all(S[:, L.S.stop] >= 0):
+                    break
+                k0 = k1
+        finally:
+            L.release()  # the drivers let go of this run's arrays
         series = _series(lg, S, times, log_every, summary_only)
         series["pwm"] = self.vehicles[0].pwm.percent(
             series.pop("w_cmd"),
