@@ -196,9 +196,7 @@ def _one(i, bt, pr, wk):
 
 
 # _copy_pose and _potential_at take a pose either as an array or as a field of
-# an input record: inlined, they are never a cached function of their own.
-# (Loaded from numba's cache, a non-inlined _potential_at specialised for both
-# kinds crashed the process, numba 0.68.)
+# an input record (two specialisations); inlined, each call site gets its own.
 @inline_core
 def _copy_pose(src, dst):
     for a in range(4):
