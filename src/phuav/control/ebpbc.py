@@ -225,8 +225,7 @@ def _potential(inp, p, x):
 
 def _dissipation(inp, p, x):
     """Tᵀ K_d T (51)."""
-    H, T, HD = input_arrays(inp)
-    return _damping_power(p, T)
+    return _damping_power(p, inp.T)
 
 
 _FUNCTIONS = None

@@ -422,9 +422,18 @@ def _tick_end(k, i, status, v, q, fns, gp, nz, lg):
     return st
 
 
+@inline_core
+def _borrow_logs(lg):
+    return Logs(borrow(lg.LG), borrow(lg.LR), borrow(lg.LX))
+
+
 @core
 def _run_vehicle(i, k0, k1, refs, noise, bt, pr, fns, gp, lg):
     """Ticks k0 .. k1 − 1 of vehicle i with its compiled controller; returns its status."""
+    # the batch-wide arrays, borrowed for the block: the per-tick views of them
+    # would otherwise count references on counters that every thread shares
+    refs, lg = Refs(borrow(refs.H), borrow(refs.tw)), _borrow_logs(lg)
+    noise, gp = borrow(noise), borrow(gp)
     ir = i if refs.H.shape[1] > 1 else 0
     st = bt.status[i]
     wk = np.empty((K.WK_SIZE, bt.wr.shape[1]))  # the one heap allocation per vehicle and call
