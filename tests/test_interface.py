@@ -392,9 +392,15 @@ def test_python_driven_and_fused_compiled_loops_agree_bit_for_bit(betax):
 
 
 def test_a_finished_run_leaves_no_arrays_held_by_the_drivers(betax):
-    """The drivers' type cache (loop.Bound) holds a run's tuples only during the run."""
+    """The drivers' type cache (loop.Bound) holds a run's tuples only during the run,
+    and a parallel batch leaves no thread behind (a sweep started later in the same
+    process would otherwise start its workers as fresh interpreters)."""
+    import threading
+
     c = ebpbc(betax)
+    before = threading.active_count()
     Simulator(betax, c, n=3, parallel=True).run(0.1, record="summary")
+    assert threading.active_count() == before
     Simulator(betax, c, reference=lambda t: np.eye(4)).run(0.05)
     for b in (L._run_block_bound, L.begin_serial, L.law_serial, L.end_serial):
         assert not b.seen, b.dispatcher

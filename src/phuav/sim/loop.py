@@ -518,18 +518,6 @@ class Bound:
         return entry(*args)
 
 
-_POOL = None
-
-
-def _pool():
-    global _POOL
-    if _POOL is None:
-        from concurrent.futures import ThreadPoolExecutor
-
-        _POOL = ThreadPoolExecutor(thread_name_prefix="phuav-loop")
-    return _POOL
-
-
 def run_block_parallel(k0, k1, refs, noise, bt, pr, fns, gp, lg):
     """Ticks k0 .. k1 − 1 of every running vehicle, the vehicles split over
     ``numba.get_num_threads()`` threads (contiguous slices, one call each)."""
@@ -540,13 +528,18 @@ def run_block_parallel(k0, k1, refs, noise, bt, pr, fns, gp, lg):
     if n == 1:
         run_block_serial(k0, k1, refs, noise, bt, pr, fns, gp, lg)
         return
+    from concurrent.futures import ThreadPoolExecutor
+
     cuts = [N * j // n for j in range(n + 1)]
-    jobs = [
-        _pool().submit(_run_block_bound, (k0, k1, a, b), refs, noise, bt, pr, fns, gp, lg)
-        for a, b in zip(cuts[:-1], cuts[1:])
-    ]
-    for job in jobs:
-        job.result()
+    # threads for this call only: a pool left alive would make later code (a
+    # sweep's process pool) see a threaded process and start its workers slowly
+    with ThreadPoolExecutor(n, thread_name_prefix="phuav-loop") as pool:
+        jobs = [
+            pool.submit(_run_block_bound, (k0, k1, a, b), refs, noise, bt, pr, fns, gp, lg)
+            for a, b in zip(cuts[:-1], cuts[1:])
+        ]
+        for job in jobs:
+            job.result()
 
 
 @njit(**JIT)
