@@ -79,18 +79,6 @@ CONTROLLER_INPUT = np.dtype(
         ("has_ws", "f8"),  # 1.0 with a force sensor, else 0.0 (W_s zeros)
     ]
 )
-#: Units of the fields of :data:`CONTROLLER_INPUT`.
-CONTROLLER_INPUT_UNITS = {
-    "t": "s",
-    "H": "m (translation)",
-    "T": "rad/s, m/s",
-    "H_ref": "m (translation)",
-    "T_ref": "rad/s, m/s",
-    "dT_ref": "rad/s^2, m/s^2",
-    "W_s": "N m, N",
-    "has_ws": "flag",
-}
-
 _REC = from_dtype(CONTROLLER_INPUT)
 _ARR = types.float64[::1]
 WRENCH_SIG = types.void(_REC, _ARR, _ARR, _ARR)
