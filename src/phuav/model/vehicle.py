@@ -23,7 +23,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from phuav._jit import core, gufunc
+from phuav._jit import core, gufunc, inline_core, local
 from phuav._layout import Layout
 from phuav.lie import se3
 from phuav.model.betax import BETAX, IDLE_THRUST
@@ -182,6 +182,17 @@ ALLOCATION = Layout(
 AL = ALLOCATION.idx
 
 
+@inline_core
+def _achieved_into(alm, W, lam, Wa, dW):
+    """The wrench M λ the thrusts λ achieve, and ΔW_c = M λ − W (Remark 3)."""
+    for i in range(6):
+        s = 0.0
+        for k in range(lam.shape[0]):
+            s += alm[k, AL.M + i] * lam[k]
+        Wa[i] = s
+        dW[i] = s - W[i]
+
+
 @core
 def _allocate_into(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW):
     """λ = clip(M⁺ W, λ_min, λ_max), achieved M λ and ΔW_c = M λ − W (Remark 3),
@@ -197,12 +208,185 @@ def _allocate_into(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW):
         lam[k] = min(max(s, lo), hi)
         sat_lo[k] = 1.0 if s <= lo else 0.0
         sat_hi[k] = 1.0 if s >= hi else 0.0
-    for i in range(6):
-        s = 0.0
+    _achieved_into(alm, W, lam, Wa, dW)
+
+
+#: Allocation modes (the loop's SETTINGS ``allocation``).
+ALLOCATIONS = ("clip", "priority", "priority-force")
+#: "priority": weight of a torque error against a force error (docs/model.md §2.4);
+#: "priority-force" uses its inverse (the force first).
+TORQUE_WEIGHT = 10.0
+
+
+def torque_weight(mode: str) -> float:
+    """w_τ of an allocation mode (1 for "clip", which does not use it)."""
+    return {"priority": TORQUE_WEIGHT, "priority-force": 1.0 / TORQUE_WEIGHT}.get(mode, 1.0)
+
+
+#: Most rotors the priority allocation handles (its dense solve is on the stack).
+MAX_PRIORITY_ROTORS = 12
+
+
+def check_allocation_mode(mode, n_rotors: int) -> None:
+    """Refuse an unknown allocation mode, or "priority" beyond MAX_PRIORITY_ROTORS."""
+    if mode not in ALLOCATIONS:
+        raise ValueError(f"allocation must be one of {list(ALLOCATIONS)}; got {mode!r}")
+    if mode != "clip" and n_rotors > MAX_PRIORITY_ROTORS:
+        raise ValueError(
+            f'allocation "{mode}" handles at most {MAX_PRIORITY_ROTORS} rotors; this vehicle '
+            f'has {n_rotors}: use allocation="clip"'
+        )
+
+
+_REG = 1e-9  # relative regularisation of the Hessian (n > 6 rotors)
+
+
+@core
+def _free_solve(Q, b, lam, state, n):
+    """λ_F = Q_FF⁻¹ (b_F − Q_FA λ_A) over the free rotors (state 0), by Cholesky,
+    into ``lam``; the others keep their (bound) values.  Returns False if Q_FF
+    is not positive definite."""
+    idx = local(MAX_PRIORITY_ROTORS)  # the free rotors' numbers (as floats)
+    m = 0
+    for k in range(n):
+        if state[k] == 0.0:
+            idx[m] = k
+            m += 1
+    if m == 0:
+        return True
+    L = local((MAX_PRIORITY_ROTORS, MAX_PRIORITY_ROTORS))
+    r = local(MAX_PRIORITY_ROTORS)
+    for a in range(m):
+        ka = int(idx[a])
+        s = b[ka]
         for k in range(n):
-            s += alm[k, AL.M + i] * lam[k]
-        Wa[i] = s
-        dW[i] = s - W[i]
+            if state[k] != 0.0:
+                s -= Q[ka, k] * lam[k]
+        r[a] = s
+    for a in range(m):  # Cholesky Q_FF = L Lᵀ
+        for c in range(a + 1):
+            s = Q[int(idx[a]), int(idx[c])]
+            for j in range(c):
+                s -= L[a, j] * L[c, j]
+            if a == c:
+                if s <= 0.0:
+                    return False
+                L[a, a] = math.sqrt(s)
+            else:
+                L[a, c] = s / L[c, c]
+    for a in range(m):  # L y = r
+        s = r[a]
+        for j in range(a):
+            s -= L[a, j] * r[j]
+        r[a] = s / L[a, a]
+    for a in range(m - 1, -1, -1):  # Lᵀ λ_F = y
+        s = r[a]
+        for j in range(a + 1, m):
+            s -= L[j, a] * r[j]
+        r[a] = s / L[a, a]
+    for a in range(m):
+        lam[int(idx[a])] = r[a]
+    return True
+
+
+@core
+def _priority_thrusts(alm, W, lam, wt):
+    """λ* = argmin ½‖S (M λ − W)‖² over λ_min ≤ λ ≤ λ_max (docs/model.md §2.4), by a
+    primal active-set method started from the clipped M⁺ W (feasible); ``lam``
+    holds that start on entry and λ* on return."""
+    n = alm.shape[0]
+    Q = local((MAX_PRIORITY_ROTORS, MAX_PRIORITY_ROTORS))
+    b = local(MAX_PRIORITY_ROTORS)
+    tr = 0.0
+    for k in range(n):
+        s = 0.0
+        for i in range(6):
+            w2 = wt * wt if i < 3 else 1.0
+            s += alm[k, AL.M + i] * w2 * W[i]
+        b[k] = s
+        for j in range(n):
+            s = 0.0
+            for i in range(6):
+                w2 = wt * wt if i < 3 else 1.0
+                s += alm[k, AL.M + i] * w2 * alm[j, AL.M + i]
+            Q[k, j] = s
+        tr += Q[k, k]
+    if n > 6:  # Mᵀ S² M has rank 6: regularise (a square M needs none)
+        for k in range(n):
+            Q[k, k] += _REG * tr / n
+    state = local(MAX_PRIORITY_ROTORS)  # 0 free, −1 at lo, +1 at hi
+    for k in range(n):
+        lo = alm[k, AL.lo]
+        hi = alm[k, AL.hi]
+        state[k] = -1.0 if lam[k] <= lo else (1.0 if lam[k] >= hi else 0.0)
+    trial = local(MAX_PRIORITY_ROTORS)
+    for _ in range(4 * n + 4):
+        for k in range(n):
+            trial[k] = lam[k]
+        if not _free_solve(Q, b, trial, state, n):
+            return
+        # step from the feasible λ toward the trial point, up to the first bound
+        alpha = 1.0
+        block = -1
+        for k in range(n):
+            if state[k] != 0.0:
+                continue
+            d = trial[k] - lam[k]
+            if trial[k] < alm[k, AL.lo] and d < 0.0:
+                a = (alm[k, AL.lo] - lam[k]) / d
+                if a < alpha:
+                    alpha, block = a, k
+            elif trial[k] > alm[k, AL.hi] and d > 0.0:
+                a = (alm[k, AL.hi] - lam[k]) / d
+                if a < alpha:
+                    alpha, block = a, k
+        alpha = max(alpha, 0.0)
+        for k in range(n):
+            if state[k] == 0.0:
+                lam[k] += alpha * (trial[k] - lam[k])
+        if block >= 0:
+            state[block] = -1.0 if trial[block] < alm[block, AL.lo] else 1.0
+            lam[block] = alm[block, AL.lo] if state[block] < 0 else alm[block, AL.hi]
+            continue
+        # all free rotors within their limits: release the bound rotor whose
+        # multiplier has the wrong sign the most (g = Q λ − b; KKT: g ≥ 0 at lo, ≤ 0 at hi)
+        worst = 0.0
+        rel = -1
+        for k in range(n):
+            if state[k] == 0.0:
+                continue
+            g = -b[k]
+            for j in range(n):
+                g += Q[k, j] * lam[j]
+            v = -g if state[k] < 0 else g
+            if v > worst * (1.0 + 1e-9) + 1e-12 * tr:
+                worst, rel = v, k
+        if rel < 0:
+            return
+        state[rel] = 0.0
+
+
+@core
+def _allocate_priority_into(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW, wt):
+    """As :func:`_allocate_into`, with the thrusts of :func:`_priority_thrusts`
+    (torque weight ``wt``) when M⁺ W is outside the limits (the same λ when it
+    is inside)."""
+    n = alm.shape[0]
+    inside = True
+    for k in range(n):
+        s = 0.0
+        for j in range(6):
+            s += alm[k, AL.M_pinv + j] * W[j]
+        lam_u[k] = s
+        lam[k] = min(max(s, alm[k, AL.lo]), alm[k, AL.hi])
+        if lam[k] != s:
+            inside = False
+    if not inside:
+        _priority_thrusts(alm, W, lam, wt)
+    for k in range(n):
+        sat_lo[k] = 1.0 if lam[k] <= alm[k, AL.lo] else 0.0
+        sat_hi[k] = 1.0 if lam[k] >= alm[k, AL.hi] else 0.0
+    _achieved_into(alm, W, lam, Wa, dW)
 
 
 @gufunc(
@@ -211,6 +395,14 @@ def _allocate_into(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW):
 )
 def _g_allocate(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW):
     _allocate_into(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW)
+
+
+@gufunc(
+    ["void(f8[:,:], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:])"],
+    "(n,a),(m),()->(n),(n),(n),(n),(m),(m)",
+)
+def _g_allocate_priority(alm, W, wt, lam, lam_u, sat_lo, sat_hi, Wa, dW):
+    _allocate_priority_into(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW, wt[0])
 
 
 def allocation_rows(M, M_pinv, thrust_min, thrust_max) -> np.ndarray:
@@ -233,16 +425,24 @@ def allocation_rows(M, M_pinv, thrust_min, thrust_max) -> np.ndarray:
     return alm
 
 
-def allocate(M, M_pinv, thrust_min, thrust_max, W_desired) -> Allocation:
-    """λ = M⁺ W clipped to [thrust_min, thrust_max]; ΔW_c = M λ − W (Remark 3).
+def allocate(M, M_pinv, thrust_min, thrust_max, W_desired, mode: str = "clip") -> Allocation:
+    """Thrusts for a desired wrench; ΔW_c = M λ − W (Remark 3).
 
+    ``mode`` "clip": λ = M⁺ W clipped to [thrust_min, thrust_max] (the paper's);
+    "priority": the torque-first box-constrained least squares of docs/model.md §2.4;
+    "priority-force": the same with the force first.
     Batched over leading axes: M (..., 6, n), M_pinv (..., n, 6), limits
-    (..., n), W_desired (..., 6).  The simulator runs the same compiled core.
+    (..., n), W_desired (..., 6).  The simulator runs the same compiled cores.
     """
     W = np.asarray(W_desired, dtype=np.float64)
     if W.shape[-1:] != (6,):
         raise ValueError(f"W_desired must have shape (..., 6); got {W.shape}")
-    lam, lam_u, lo, hi, Wa, dW = _g_allocate(allocation_rows(M, M_pinv, thrust_min, thrust_max), W)
+    alm = allocation_rows(M, M_pinv, thrust_min, thrust_max)
+    check_allocation_mode(mode, alm.shape[-2])
+    if mode == "clip":
+        lam, lam_u, lo, hi, Wa, dW = _g_allocate(alm, W)
+    else:
+        lam, lam_u, lo, hi, Wa, dW = _g_allocate_priority(alm, W, torque_weight(mode))
     return Allocation(lam, lam_u, lo > 0.5, hi > 0.5, Wa, dW)
 
 
