@@ -19,7 +19,9 @@ reference pose ``inp.H_ref``, its body twist ``inp.T_ref`` and the twist's
 rate ``inp.dT_ref`` (zero while a keyframe holds); the sensed wrench
 ``inp.W_s`` (τ, f) that the environment applies to the vehicle, in Ψ_B at the
 centre of mass, and ``inp.has_ws`` (False, and W_s zeros, without a force
-sensor).  ``p`` (P,) are the controller's parameters, packed once; ``x``
+sensor); ``inp.dW_c`` the allocation's ΔW_c = M λ − W of the previous tick
+(Remark 3: what the rotors could not deliver of the last wrench; zeros at
+t = 0 and in the ideal loop).  ``p`` (P,) are the controller's parameters, packed once; ``x``
 (n_x,) its state, updated at the controller rate and logged as columns.
 
 The simulator calls ``wrench`` and then ``update`` at every controller tick
@@ -77,6 +79,7 @@ CONTROLLER_INPUT = np.dtype(
         ("dT_ref", "f8", (6,)),  # the twist's rate (rad/s², m/s²)
         ("W_s", "f8", (6,)),  # sensed wrench on the vehicle, Ψ_B at the CoM (N m, N)
         ("has_ws", "f8"),  # 1.0 with a force sensor, else 0.0 (W_s zeros)
+        ("dW_c", "f8", (6,)),  # the last tick's allocation error ΔW_c = M λ − W (N m, N)
     ]
 )
 _REC = from_dtype(CONTROLLER_INPUT)

@@ -53,7 +53,7 @@ from phuav.model.environment import (
     _sensor_read_into,
 )
 from phuav.model.sensing import _measure_into
-from phuav.model.vehicle import AL, _allocate_into
+from phuav.model.vehicle import AL, _allocate_into, _allocate_priority_into
 from phuav.sim import kernel as K
 from phuav.sim.kernel import HD, Body, Drive, Law, Plant, V
 from phuav.sim.results import EN, ENERGY_SIZE, EnergyInputs, _energy_terms, _stats_update
@@ -83,6 +83,8 @@ SETTINGS = Layout(
         ("nz_sensor", 2, "", "their noise rows (−1: off)"),
         ("sensor_alpha", 1, "", "wall-sensor low-pass coefficient"),
         ("has_ws", 1, "flag", "the controller gets a sensed wrench"),
+        ("allocation", 1, "", "index in model.vehicle.ALLOCATIONS: 0 clip, 1 and 2 priority"),
+        ("torque_weight", 1, "", "the priority allocation's w_τ (model.vehicle.torque_weight)"),
     ],
 )
 G = SETTINGS.idx
@@ -238,6 +240,8 @@ def _tick_begin(k, ref, rtw, v, q, fns, gp, nz):
         inp.dT_ref[i] = rtw[6 + i]
     inp.t = k * gp[G.dt_c]
     held = v.held
+    for i in range(6):
+        inp.dW_c[i] = held[HD.dW_c + i]  # the last tick's (zeros before the first)
     for i in range(3):
         held[HD.wind + i] = gp[G.wind_mean + i] + S_[S.gust + i]
     if k == 0:  # the contact at the initial state
@@ -272,6 +276,7 @@ def _tick_begin(k, ref, rtw, v, q, fns, gp, nz):
         inq.T_ref[i] = inp.T_ref[i]
         inq.dT_ref[i] = inp.dT_ref[i]
         inq.W_s[i] = inp.W_s[i]
+        inq.dW_c[i] = inp.dW_c[i]
 
 
 @core
@@ -356,7 +361,10 @@ def _tick_end(k, i, status, v, q, fns, gp, nz, lg):
     lam, lam_u, slo, shi = Yr[YR.lam_cmd], Yr[YR.lam_u], Yr[YR.sat_lo], Yr[YR.sat_hi]
     dW = v.Y[Y.dW : Y.dW + 6]
     Wa = v.Y[Y.W_act : Y.W_act + 6]
-    _allocate_into(alm, v.W, lam, lam_u, slo, shi, Wa, dW)
+    if gp[G.allocation] > 0.5:
+        _allocate_priority_into(alm, v.W, lam, lam_u, slo, shi, Wa, dW, gp[G.torque_weight])
+    else:
+        _allocate_into(alm, v.W, lam, lam_u, slo, shi, Wa, dW)
     if ideal:  # no limits: the rotors deliver M⁺ W exactly
         for j in range(n):
             lam[j] = lam_u[j]

@@ -7,8 +7,9 @@ A run alternates, at the controller rate (default 100 Hz, zero-order hold):
 2. the controller returns the desired body wrench W_des and its next state
    (the interface of :mod:`phuav.control.interface`: compiled functions, or
    a Python object);
-3. the allocation clips ``λ = M⁺ W_des`` to the thrust limits and reports
-   ΔW_c (Remark 3); rotor speed commands ``√(λ/k_f)`` are held;
+3. the allocation clips ``λ = M⁺ W_des`` to the thrust limits (or, with
+   ``allocation="priority"``, solves the torque-first bounded least squares)
+   and reports ΔW_c (Remark 3); rotor speed commands ``√(λ/k_f)`` are held;
 4. the compiled kernel advances the physics by whole RKMK4 steps (default
    1 ms) with motor lag, the wall and the wind at every stage.
 
@@ -64,7 +65,14 @@ from phuav.model.constants import GRAVITY
 from phuav.model.environment import CONTACT_SIZE, E_SIZE, Environment, GustState, SensorState
 from phuav.model.reference import Schedule
 from phuav.model.sensing import PAST, Estimator, Sensing, Timing
-from phuav.model.vehicle import Multirotor, allocation_rows, per_vehicle
+from phuav.model.vehicle import (
+    ALLOCATIONS,
+    Multirotor,
+    allocation_rows,
+    check_allocation_mode,
+    per_vehicle,
+    torque_weight,
+)
 from phuav.sim import kernel as K
 from phuav.sim import loop as L
 from phuav.sim.results import Result, RunStats, energy_constants
@@ -147,6 +155,9 @@ class Simulator:
         and thrust limits are used by the allocation), default the vehicle
         itself; a nominal model here and a perturbed ``vehicle`` simulate
         model uncertainty (Remark 3).
+    allocation : "clip" (the paper's: M⁺ W clipped rotor by rotor),
+        "priority" (torque first, box-constrained least squares; docs/model.md §2.4)
+        or "priority-force" (the same, force first).
     gravity : m/s², default the controller's ``g`` if it has one, else
         :data:`~phuav.model.constants.GRAVITY`.
     seed : seeds every random stream (gusts, sensor noise).
@@ -164,6 +175,7 @@ class Simulator:
     gravity: float | None = None
     seed: int = 0
     parallel: bool | None = None
+    allocation: str = "clip"
 
     def __post_init__(self):
         vs = [self.vehicle] if isinstance(self.vehicle, Multirotor) else list(self.vehicle)
@@ -175,6 +187,7 @@ class Simulator:
             raise ValueError(f"got {len(vs)} vehicles for a batch of {N}")
         self.vehicles = vs
         self.N = N
+        check_allocation_mode(self.allocation, vs[0].n_rotors)
         self._specs, self._python = _controller_specs(self.controller, N)
         if self.ideal and self._specs is None:
             raise ValueError(
@@ -338,6 +351,8 @@ class Simulator:
         gp[gs("nz_sensor")] = np.where(sl >= 0, sl + ke + gust.n_kinds, -1.0)
         gp[G.sensor_alpha] = fsensor.alpha
         gp[G.has_ws] = self.environment.wall is not None
+        gp[G.allocation] = ALLOCATIONS.index(self.allocation)
+        gp[G.torque_weight] = torque_weight(self.allocation)
         streams.append(fsensor)
         n_kinds = sum(st.n_kinds for st in streams)
 
