@@ -74,6 +74,14 @@ class Layout:
     def names(self) -> list[str]:
         return [f.name for f in self.fields]
 
+    def entry_names(self) -> list[str]:
+        """One name per slot: a field's own name if it has one slot, else
+        ``name_0`` .. ``name_{size-1}``."""
+        out = []
+        for f in self.fields:
+            out += [f.name] if f.size == 1 else [f"{f.name}_{i}" for i in range(f.size)]
+        return out
+
     def units(self) -> dict[str, str]:
         return {f.name: f.unit for f in self.fields}
 

@@ -1,0 +1,454 @@
+"""The EB-PBC with an energy tank: passivity at the actuator limits (docs/model.md §3.8).
+
+The law is the EB-PBC's (36)–(40), the same core
+(:func:`phuav.control.ebpbc._ebpbc_wrench_into`), evaluated with a *virtual*
+set-point ``H*_D`` and stiffnesses ``K*_t, K*_o`` kept in the controller's
+state.  A virtual storage, the tank (``T = ½ x_t²`` in ``[T_min, T_max]``),
+pays for every non-passive power of the controller, measured at the controller
+rate on the estimated state:
+
+* moving the set-point or the stiffness toward the commanded ones (the spring
+  energy the move injects; the move is cut short when the tank cannot pay);
+* the saturation power ``ΔW_cᵀ Δq`` of the last tick, when positive;
+* the sampled-data mismatch that a time-domain passivity observer measures
+  (hold, latency, noise), net of what damping injection (40) dissipated, which
+  fills the tank.
+
+When the tank would fall below ``T_min`` the controller retreats the virtual
+set-point toward the vehicle until the released spring energy covers the
+deficit.  Everything is logged as the controller's state (``ctrl_tank`` and
+one cumulative column per flow, J).
+
+:class:`TankEBPBC` is a compiled controller of :mod:`phuav.control.interface`
+like :class:`~phuav.control.ebpbc.EBPBC`; ``enforce=False`` keeps the ledger
+but lets every move through (a variable-stiffness EB-PBC whose tank only
+watches).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numpy as np
+
+from phuav._jit import core, inline_core, local
+from phuav._layout import Layout
+from phuav.control.ebpbc import (
+    EBPBC,
+    _damping_power,
+    _ebpbc_potential,
+    _ebpbc_wrench_into,
+)
+from phuav.control.ebpbc import PARAMS as EB
+from phuav.control.interface import ControllerSpec, compile_controller, input_arrays
+from phuav.lie.se3 import _inv_into, _mul4_into, _se3_exp_into, _se3_log_into
+from phuav.model.checks import matrix, require_positive_definite
+
+__all__ = ["TankEBPBC", "TANK_STATE", "TANK_PARAMS", "MAX_STIFFNESS_KEYFRAMES"]
+
+EB_SIZE = EB.size
+E_ = EB.idx
+#: Most stiffness keyframes a TankEBPBC takes (a fixed table in its parameters).
+MAX_STIFFNESS_KEYFRAMES = 32
+#: Bisection halvings for a partial set-point move or retreat (2⁻²⁴ of the way).
+BISECTIONS = 24
+
+#: The tank controller's parameters: the EB-PBC's block, then the tank's.
+TANK_PARAMS = Layout(
+    "tank_ebpbc",
+    [
+        ("eb", EB_SIZE, "", "the EB-PBC's parameters (phuav.control.ebpbc.PARAMS)"),
+        ("T_min", 1, "J", "lowest tank energy"),
+        ("T_max", 1, "J", "highest tank energy (more is spilled)"),
+        ("enforce", 1, "flag", "1: limit the moves and retreat; 0: only keep the ledger"),
+        ("n_k", 1, "", "stiffness keyframes in the table"),
+        ("k_t", MAX_STIFFNESS_KEYFRAMES, "s", "their times (increasing)"),
+        ("k_Kt", 9 * MAX_STIFFNESS_KEYFRAMES, "N/m", "K_t at each, row-major"),
+        ("k_Ko", 9 * MAX_STIFFNESS_KEYFRAMES, "N m/rad", "K_o at each, row-major"),
+    ],
+)
+P_ = TANK_PARAMS.idx
+
+#: The tank controller's state (logged as ``ctrl_<name>``).
+TANK_STATE = Layout(
+    "tank_state",
+    [
+        ("tank", 1, "J", "tank energy T = ½ x_t²"),
+        ("tank_damp", 1, "J", "filled by damping injection (40), cumulative"),
+        ("tank_mismatch", 1, "J", "drained by the sampled-data mismatch (TDPO), cumulative"),
+        ("tank_sat", 1, "J", "drained by positive saturation power ΔW_cᵀ Δq, cumulative"),
+        ("tank_ref", 1, "J", "paid for set-point and stiffness moves (net), cumulative"),
+        ("tank_spill", 1, "J", "not stored above T_max, cumulative"),
+        ("tank_unpaid", 1, "J", "deficit no retreat could cover, cumulative (0 expected)"),
+        ("sp", 12, "m", "virtual set-point H*_D: R row-major, then position"),
+        ("Kt", 9, "N/m", "virtual K*_t, row-major"),
+        ("Ko", 9, "N m/rad", "virtual K*_o, row-major"),
+        ("prev", 12, "m", "last tick's estimated pose (R row-major, position)"),
+        ("W_prev", 6, "N m, N", "last tick's wrench"),
+        ("t_prev", 1, "s", "last tick's time"),
+        ("armed", 1, "flag", "1 after the first tick"),
+    ],
+)
+X = TANK_STATE.idx
+
+
+# ------------------------------------------------------------------ cores
+@inline_core
+def _pose_from(x, off, H):
+    """H (4, 4) from the 12 numbers x[off : off + 12] (R row-major, position)."""
+    for a in range(3):
+        for b in range(3):
+            H[a, b] = x[off + 3 * a + b]
+        H[a, 3] = x[off + 9 + a]
+        H[3, a] = 0.0
+    H[3, 3] = 1.0
+
+
+@inline_core
+def _pose_to(H, x, off):
+    for a in range(3):
+        for b in range(3):
+            x[off + 3 * a + b] = H[a, b]
+        x[off + 9 + a] = H[a, 3]
+
+
+@inline_core
+def _set_stiffness(c, Kt, Ko):
+    """Write K_t, G_t = ½ tr(K_t) I − K_t and G_o (34) into an EB-PBC block ``c``."""
+    trt = 0.5 * (Kt[0] + Kt[4] + Kt[8])
+    tro = 0.5 * (Ko[0] + Ko[4] + Ko[8])
+    for a in range(3):
+        for b in range(3):
+            j = 3 * a + b
+            d = 1.0 if a == b else 0.0
+            c[E_.K_t + j] = Kt[j]
+            c[E_.G_t + j] = trt * d - Kt[j]
+            c[E_.G_o + j] = tro * d - Ko[j]
+
+
+@inline_core
+def _block(p, x, c):
+    """The EB-PBC parameter block with the state's virtual stiffnesses."""
+    for j in range(EB_SIZE):
+        c[j] = p[P_.eb + j]
+    _set_stiffness(c, x[X.Kt : X.Kt + 9], x[X.Ko : X.Ko + 9])
+
+
+@inline_core
+def _virtual(p, x, c, HD):
+    """The spring the state holds: its EB-PBC block ``c`` and set-point ``HD``."""
+    _block(p, x, c)
+    _pose_from(x, X.sp, HD)
+
+
+@core
+def _commanded_stiffness(p, t, Kt, Ko):
+    """K_t(t), K_o(t) of the keyframe table: linear between keyframes, held outside."""
+    n = int(p[P_.n_k])
+    i = 0
+    while i + 1 < n and p[P_.k_t + i + 1] <= t:
+        i += 1
+    if i + 1 >= n or t <= p[P_.k_t + i]:
+        w = 0.0
+        j = i
+    else:
+        t0 = p[P_.k_t + i]
+        t1 = p[P_.k_t + i + 1]
+        w = (t - t0) / (t1 - t0)
+        j = i + 1
+    for m in range(9):
+        Kt[m] = (1.0 - w) * p[P_.k_Kt + 9 * i + m] + w * p[P_.k_Kt + 9 * j + m]
+        Ko[m] = (1.0 - w) * p[P_.k_Ko + 9 * i + m] + w * p[P_.k_Ko + 9 * j + m]
+
+
+#: A set-point and stiffness move, from (HD0, Kt0, Ko0) along the twist xi
+#: to (Kt1, Ko1); its state at a fraction s goes into an :data:`End`.
+Move = namedtuple("Move", ["HD0", "xi", "Kt0", "Ko0", "Kt1", "Ko1"])
+End = namedtuple("End", ["HD", "Kt", "Ko"])
+
+
+@core
+def _move_cost(p, H, mv, s, end):
+    """H_p at pose H after the fraction s of the move ``mv`` (its state into ``end``):
+    set-point ``HD0 exp(s xi)``, stiffness ``(1 − s) K0 + s K1``."""
+    u = local(6)
+    for j in range(6):
+        u[j] = s * mv.xi[j]
+    E4 = local((4, 4))
+    _se3_exp_into(u, E4)
+    _mul4_into(mv.HD0, E4, end.HD)
+    for j in range(9):
+        end.Kt[j] = (1.0 - s) * mv.Kt0[j] + s * mv.Kt1[j]
+        end.Ko[j] = (1.0 - s) * mv.Ko0[j] + s * mv.Ko1[j]
+    c = local(EB_SIZE)
+    for j in range(EB_SIZE):
+        c[j] = p[P_.eb + j]
+    _set_stiffness(c, end.Kt, end.Ko)
+    return _ebpbc_potential(c, H, end.HD)
+
+
+@core
+def _bisect(p, H, mv, V0, bound, end, grow):
+    """The fraction of the move whose cost H_p(s) − V0 is ``bound``, by bisection
+    from the side where the cost is within it: s = 0 (``grow``: the largest such
+    s) or s = 1 (the smallest); the move's state there into ``end``; returns the cost."""
+    good = 0.0 if grow else 1.0
+    bad = 1.0 - good
+    for _ in range(BISECTIONS):
+        mid = 0.5 * (good + bad)
+        if _move_cost(p, H, mv, mid, end) - V0 <= bound:
+            good = mid
+        else:
+            bad = mid
+    return _move_cost(p, H, mv, good, end) - V0
+
+
+@core
+def _storage(p, x, H):
+    """S(H) = H_p(H; H*_D, K*) − m̂ g z: the controller's storage seen from its port."""
+    c = local(EB_SIZE)
+    HD = local((4, 4))
+    _virtual(p, x, c, HD)
+    return _ebpbc_potential(c, H, HD) - p[P_.eb + E_.m] * p[P_.eb + E_.g] * H[2, 3]
+
+
+@core
+def _observe(inp, p, x, H, xn):
+    """The tank's flows over the last tick (docs/model.md §3.8) into ``xn``;
+    returns the tank energy after them."""
+    T = xn[X.tank]
+    if x[X.armed] < 0.5:
+        return T
+    Hp = local((4, 4))
+    _pose_from(x, X.prev, Hp)
+    Hpi = local((4, 4))
+    _inv_into(Hp, Hpi)
+    dH = local((4, 4))
+    _mul4_into(Hpi, H, dH)
+    dq = local(6)
+    _se3_log_into(dH, dq)
+    e_del = 0.0
+    e_sat = 0.0
+    for j in range(6):
+        e_del += x[X.W_prev + j] * dq[j]
+        e_sat += inp.dW_c[j] * dq[j]
+    dt = inp.t - x[X.t_prev]
+    d_hat = _damping_power(p[P_.eb : P_.eb + EB_SIZE], inp.T) * max(dt, 0.0)
+    e_mis = e_del + _storage(p, x, H) - _storage(p, x, Hp) + d_hat
+    e_sat = max(e_sat, 0.0)
+    xn[X.tank_damp] += d_hat
+    xn[X.tank_mismatch] += e_mis
+    xn[X.tank_sat] += e_sat
+    return T + d_hat - e_mis - e_sat
+
+
+@core
+def _tank_update(inp, p, x, W, xn):
+    """The tank controller's tick (docs/model.md §3.8)."""
+    for j in range(x.shape[0]):
+        xn[j] = x[j]
+    H, _, Href = input_arrays(inp)
+    T = _observe(inp, p, x, H, xn)
+    T_min = p[P_.T_min]
+    enforce = p[P_.enforce] > 0.5
+    HD0 = local((4, 4))
+    _pose_from(x, X.sp, HD0)
+    Kt0 = x[X.Kt : X.Kt + 9]
+    Ko0 = x[X.Ko : X.Ko + 9]
+    c = local(EB_SIZE)
+    _block(p, x, c)
+    V0 = _ebpbc_potential(c, H, HD0)
+    Kt1 = local(9)
+    Ko1 = local(9)
+    target = local((4, 4))
+    retreat = enforce and T < T_min
+    if retreat:  # toward the estimated pose of Ψ_CS, stiffness kept
+        Hcs = local((4, 4))
+        for a in range(4):
+            for b in range(4):
+                Hcs[a, b] = p[P_.eb + E_.H_B_CS + 4 * a + b]
+        _mul4_into(H, Hcs, target)
+        for j in range(9):
+            Kt1[j] = Kt0[j]
+            Ko1[j] = Ko0[j]
+    else:
+        for a in range(4):
+            for b in range(4):
+                target[a, b] = Href[a, b]
+        _commanded_stiffness(p, inp.t, Kt1, Ko1)
+    HDi = local((4, 4))
+    _inv_into(HD0, HDi)
+    rel = local((4, 4))
+    _mul4_into(HDi, target, rel)
+    xi = local(6)
+    _se3_log_into(rel, xi)
+    mv = Move(HD0, xi, Kt0, Ko0, Kt1, Ko1)
+    end = End(local((4, 4)), local(9), local(9))
+    if retreat:
+        need = T_min - T
+        if V0 <= need:  # all of the spring's energy is not enough
+            cost = _move_cost(p, H, mv, 1.0, end) - V0
+            xn[X.tank_unpaid] += need + cost
+            T = T_min - cost
+        else:  # the smallest retreat that releases `need`
+            cost = _bisect(p, H, mv, V0, -need, end, False)
+    else:
+        cost = _move_cost(p, H, mv, 1.0, end) - V0
+        budget = T - T_min
+        if enforce and cost > budget:
+            cost = _bisect(p, H, mv, V0, max(budget, 0.0), end, True)
+    T -= cost
+    xn[X.tank_ref] += cost
+    _pose_to(end.HD, xn, X.sp)
+    for j in range(9):
+        xn[X.Kt + j] = end.Kt[j]
+        xn[X.Ko + j] = end.Ko[j]
+    T_max = p[P_.T_max]
+    if T > T_max:
+        xn[X.tank_spill] += T - T_max
+        T = T_max
+    xn[X.tank] = T
+    _pose_to(H, xn, X.prev)
+    for j in range(6):
+        xn[X.W_prev + j] = W[j]
+    xn[X.t_prev] = inp.t
+    xn[X.armed] = 1.0
+
+
+# ---------------------------------------------- the controller interface
+def _wrench(inp, p, x, W):
+    """(36)–(40) with the virtual set-point and stiffness of the state."""
+    H, T, _ = input_arrays(inp)
+    c = local(EB_SIZE)
+    HD = local((4, 4))
+    _virtual(p, x, c, HD)
+    _ebpbc_wrench_into(c, H, T, HD, W)
+
+
+def _update(inp, p, x, W, x_next):
+    _tank_update(inp, p, x, W, x_next)
+
+
+def _potential(inp, p, x):
+    """H_p (33) of the virtual spring (the tank is the controller's, not the loop's)."""
+    H, T, _ = input_arrays(inp)
+    c = local(EB_SIZE)
+    HD = local((4, 4))
+    _virtual(p, x, c, HD)
+    return _ebpbc_potential(c, H, HD)
+
+
+def _dissipation(inp, p, x):
+    return _damping_power(p[P_.eb : P_.eb + EB_SIZE], inp.T)
+
+
+_FUNCTIONS = None
+
+
+def tank_functions():
+    """The tank controller's compiled functions (compiled or loaded once)."""
+    global _FUNCTIONS
+    if _FUNCTIONS is None:
+        _FUNCTIONS = compile_controller(
+            _wrench, _update, potential=_potential, dissipation=_dissipation
+        )
+    return _FUNCTIONS
+
+
+def _positive(name, value):
+    v = float(value)
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"tank {name} must be a finite energy > 0 J; got {value!r}")
+    return v
+
+
+class TankEBPBC:
+    """The EB-PBC (36)–(40) with an energy tank and variable stiffness (docs/model.md §3.8).
+
+    Parameters (keyword only)
+    ----------
+    ebpbc : :class:`~phuav.control.ebpbc.EBPBC`, the law, its damping, mass and
+        centre of stiffness; its K_t and K_o are the stiffness at t = 0.
+    initial, min, max : J, the tank's initial energy T(0) and its bounds
+        0 < min ≤ initial ≤ max.
+    stiffness : optional list of ``(t, K_t, K_o)`` keyframes (s; (3,), (3, 3);
+        linear in between, held outside); default: the EB-PBC's gains throughout.
+    enforce : True limits the moves and retreats the set-point when the tank is
+        low; False only keeps the ledger (every move goes through).
+    H_ID0 : (4, 4) the initial virtual set-point (the reference at t = 0).
+    """
+
+    def __init__(self, *, ebpbc: EBPBC, initial=5.0, min=0.1, max=10.0, stiffness=None,
+                 enforce=True, H_ID0=None):  # fmt: skip
+        self.ebpbc = ebpbc
+        self.T0 = _positive("initial", initial)
+        self.T_min = _positive("min", min)
+        self.T_max = _positive("max", max)
+        if not self.T_min <= self.T0 <= self.T_max:
+            raise ValueError(
+                f"tank energies must satisfy 0 < min <= initial <= max; got min={min}, "
+                f"initial={initial}, max={max} (J)"
+            )
+        self.enforce = bool(enforce)
+        kf = stiffness or [(0.0, ebpbc.K_t, ebpbc.K_o)]
+        if len(kf) > MAX_STIFFNESS_KEYFRAMES:
+            raise ValueError(
+                f"at most {MAX_STIFFNESS_KEYFRAMES} stiffness keyframes; got {len(kf)}"
+            )
+        rows = []
+        for i, (t, Kt, Ko) in enumerate(kf):
+            Kt = matrix(f"stiffness keyframe {i} K_t", Kt, 3, "N/m")
+            Ko = matrix(f"stiffness keyframe {i} K_o", Ko, 3, "N m/rad")
+            require_positive_definite(f"stiffness keyframe {i} K_t", Kt)
+            require_positive_definite(f"stiffness keyframe {i} K_o", Ko)
+            rows.append((float(t), Kt, Ko))
+        ts = [r[0] for r in rows]
+        if any(b <= a for a, b in zip(ts, ts[1:])) or not all(map(math.isfinite, ts)):
+            raise ValueError(f"stiffness keyframe times must be finite and increasing; got {ts}")
+        self.stiffness = rows
+        self.H_ID0 = np.eye(4) if H_ID0 is None else np.asarray(H_ID0, dtype=np.float64)
+        p = np.zeros(TANK_PARAMS.size)
+        p[TANK_PARAMS.slice("eb")] = ebpbc.params
+        p[P_.T_min], p[P_.T_max] = self.T_min, self.T_max
+        p[P_.enforce] = 1.0 if self.enforce else 0.0
+        p[P_.n_k] = len(rows)
+        for i, (t, Kt, Ko) in enumerate(rows):
+            p[P_.k_t + i] = t
+            p[P_.k_Kt + 9 * i : P_.k_Kt + 9 * i + 9] = Kt.ravel()
+            p[P_.k_Ko + 9 * i : P_.k_Ko + 9 * i + 9] = Ko.ravel()
+        p.setflags(write=False)
+        self._p = p
+
+    @property
+    def params(self) -> np.ndarray:
+        return self._p
+
+    def x0(self) -> np.ndarray:
+        """The initial state: full tank at T(0), the virtual set-point at H_ID0
+        and the stiffness of the first keyframe."""
+        x = np.zeros(TANK_STATE.size)
+        x[X.tank] = self.T0
+        H = self.H_ID0
+        x[TANK_STATE.slice("sp")] = np.concatenate([H[:3, :3].ravel(), H[:3, 3]])
+        x[TANK_STATE.slice("prev")] = x[TANK_STATE.slice("sp")]
+        x[TANK_STATE.slice("Kt")] = self.stiffness[0][1].ravel()
+        x[TANK_STATE.slice("Ko")] = self.stiffness[0][2].ravel()
+        return x
+
+    def compiled(self) -> ControllerSpec:
+        return ControllerSpec(
+            tank_functions(),
+            self._p,
+            state_names=TANK_STATE.entry_names(),
+            x0=self.x0(),
+            gravity_mass=self.ebpbc.mass,
+            H_B_CS=self.ebpbc.H_B_CS,
+            name="EB-PBC + tank" if self.enforce else "EB-PBC (tank watching)",
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"TankEBPBC({self.ebpbc!r}, tank {self.T0} J in [{self.T_min}, {self.T_max}] J, "
+            f"{len(self.stiffness)} stiffness keyframe(s), enforce={self.enforce})"
+        )
