@@ -192,7 +192,8 @@ def _run(args) -> int:
     res = _run_with_progress(sim, sc, H0, T0, show)
     wall = time.perf_counter() - t0
     res.meta["scenario_name"] = sc.name
-    res.save(out, scenario=sc.model_dump(mode="json"), parquet=args.parquet, mat=args.mat)
+    res.meta["scenario"] = sc.model_dump(mode="json")  # as phuav.run does: figures read it
+    res.save(out, parquet=args.parquet, mat=args.mat)
     if not args.no_plots:
         from phuav.app.plotting import save_figures
 

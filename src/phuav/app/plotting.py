@@ -9,7 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["plot_overview", "plot_fig5", "plot_fig7", "plot_energy", "save_figures"]
+__all__ = [
+    "plot_overview",
+    "plot_fig5",
+    "plot_fig7",
+    "plot_energy",
+    "plot_tank",
+    "save_figures",
+]
 
 _ROTOR_COLORS = [
     "#1f77b4",
@@ -142,6 +149,65 @@ def plot_overview(result, vehicle: int = 0):
     return fig
 
 
+#: The tank's flows as the controller logs them (docs/model.md §3.8): column,
+#: label, sign in the tank's ledger (+ fills, − drains).
+_TANK_FLOWS = [
+    ("ctrl_tank_damp", "filled by damping (40)", +1),
+    ("ctrl_tank_ref", "set-point / stiffness moves", -1),
+    ("ctrl_tank_sat", "saturation ΔW_cᵀΔq > 0", -1),
+    ("ctrl_tank_mismatch", "sampled-data mismatch (TDPO)", -1),
+    ("ctrl_tank_spill", "spilled above T_max", -1),
+    ("ctrl_tank_unpaid", "unpaid (should stay 0)", +1),
+]
+
+
+def has_tank(result) -> bool:
+    return "tank" in result.meta.get("controller_state", ())
+
+
+def plot_tank(result, vehicle: int = 0):
+    """The energy tank (docs/model.md §3.8): contact force and PWM (top), the
+    tank's level against its bounds, its cumulative flows with their signs in
+    the ledger, and the set-point the controller uses against the commanded one."""
+    df = result.to_pandas(vehicle)
+    n = result.meta.get("n_rotors", 6)
+    fig, (a0, a1, a2, a3) = _figure(4, 2.2)
+    if "force_normal" in df and df["force_normal"].abs().max() > 0:
+        a0.plot(df["t"], df["force_normal"], lw=1.2, color="k", label="contact force [N]")
+        a0.set_ylabel("Normal force [N]")
+        a0.legend(fontsize=8, loc="upper left")
+        a0.grid(alpha=0.3)
+    else:
+        _pwm(a0, df, n)
+    a1.plot(df["t"], df["ctrl_tank"], lw=1.4, color="#1f77b4", label="tank T")
+    sc = result.meta.get("scenario", {}).get("controller", {}).get("tank", {})
+    for key, style in (("min", ":"), ("max", "--")):
+        if key in sc:
+            a1.axhline(sc[key], color="0.4", ls=style, lw=0.9, label=f"T_{key} = {sc[key]:g} J")
+    a1.set_ylabel("Tank [J]")
+    a1.legend(fontsize=8, loc="upper right")
+    a1.grid(alpha=0.3)
+    for (col, label, sign), color in zip(_TANK_FLOWS, _ROTOR_COLORS):
+        if col in df and df[col].abs().max() > 0:
+            a2.plot(df["t"], sign * df[col], lw=1.1, color=color,
+                    label=f"{'+' if sign > 0 else '−'} {label}")  # fmt: skip
+    a2.set_ylabel("Cumulative flow [J]")
+    a2.legend(fontsize=7, loc="upper left", title="sign in the tank's ledger", title_fontsize=7)
+    a2.grid(alpha=0.3)
+    for j, axis in enumerate("xyz"):
+        col = f"ctrl_sp_{9 + j}"
+        if df[f"{axis}_d"].std() > 0 or df[col].std() > 0:
+            c = _ROTOR_COLORS[j]
+            a3.plot(df["t"], df[f"{axis}_d"], lw=1.0, color=c, ls="--", label=f"{axis} commanded")
+            a3.plot(df["t"], df[col], lw=1.3, color=c, label=f"{axis} virtual (tank-limited)")
+    a3.set_ylabel("Set-point of Ψ_CS [m]")
+    a3.legend(fontsize=8, loc="upper left")
+    a3.grid(alpha=0.3)
+    a3.set_xlabel("Time [s]")
+    fig.suptitle(f"{result.meta.get('scenario_name', 'run')}: energy tank")
+    return fig
+
+
 def save_figures(result, directory, kind: str = "overview", vehicle: int = 0) -> list:
     """Write the figures of a run as PNG files; returns their paths."""
     from pathlib import Path
@@ -153,6 +219,10 @@ def save_figures(result, directory, kind: str = "overview", vehicle: int = 0) ->
         figs["fig5_force_pwm"] = plot_fig5(result, vehicle)
     if kind == "tilted-hover":
         figs["fig7_pwm_roll"] = plot_fig7(result, vehicle)
+    if kind in ("wall-push-stiff", "contact-loss"):
+        figs["fig5_force_pwm"] = plot_fig5(result, vehicle)
+    if has_tank(result):
+        figs["tank"] = plot_tank(result, vehicle)
     paths = []
     for name, fig in figs.items():
         p = d / f"{name}.png"

@@ -68,6 +68,12 @@ class VehicleCfg(_Model):
         description="m, true CoM from the geometric centre; the "
         "allocation keeps assuming 0 (model error)",
     )
+    allocation: Literal["clip", "priority", "priority-force"] = Field(
+        "clip",
+        description="'clip': M⁺W clipped rotor by rotor (the paper's); 'priority': torque "
+        "first, box-constrained least squares; 'priority-force': force first "
+        "(docs/model.md §2.4)",
+    )
 
     @field_validator("J")
     @classmethod
@@ -75,6 +81,25 @@ class VehicleCfg(_Model):
         if len(v) not in (3, 9):
             raise ValueError("J must have 3 (diagonal) or 9 (row-major 3x3) entries, in kg m^2")
         return v
+
+
+class TankCfg(_Model):
+    """The energy tank (docs/model.md §3.8).
+
+    Defaults: ``initial`` 5 J holds the spring energy of the paper's deepest push
+    (½ K_t d² = ½·12·0.85² ≈ 4.3 J) with a margin, so wall-push reaches its
+    force limit on the tank alone; ``min`` 0.1 J is the reserve that keeps the
+    tank's state away from zero (and the controller able to retreat); ``max``
+    10 J (twice ``initial``) caps what damping can refill, so a long run cannot
+    hoard energy and release it at once (a contact loss).
+    """
+
+    enabled: bool = Field(
+        False, description="route the controller's non-passive power through the tank"
+    )
+    initial: float = Field(5.0, gt=0, description="J, tank energy at t = 0")
+    min: float = Field(0.1, gt=0, description="J, lowest tank energy (T_min > 0)")
+    max: float = Field(10.0, gt=0, description="J, highest tank energy (more is spilled)")
 
 
 class ControllerCfg(_Model):
@@ -93,6 +118,7 @@ class ControllerCfg(_Model):
     center_of_stiffness: Literal["body", "tip"] = Field(
         "body", description="'body' for motion control, 'tip' for interaction (Ψ_CS = Ψ_E)"
     )
+    tank: TankCfg = Field(default_factory=TankCfg)
 
 
 class InitialCfg(_Model):
@@ -107,6 +133,14 @@ class KeyframeCfg(_Model):
     t: float = Field(ge=0, description="s")
     position: Vec3 = Field(description="m, desired position of Ψ_CS")
     rpy_deg: Vec3 = Field([0.0, 0.0, 0.0], description="deg, desired ZYX angles")
+    K_t: list[float] | None = Field(
+        None,
+        description="N/m, stiffness from this time on, diagonal (3) or 3x3 (9); "
+        "linear between the keyframes that set it (variable stiffness, paid by the tank)",
+    )
+    K_o: list[float] | None = Field(
+        None, description="N m/rad, as K_t for the orientational stiffness"
+    )
 
 
 class ReferenceCfg(_Model):
@@ -336,15 +370,48 @@ _GAIN_UNITS = {"K_t": "N/m", "K_o": "N m/rad", "K_d": "N m s/rad, then N s/m"}
 
 def _check_gains(sc: Scenario, src: str):
     c = sc.controller
+    gains = [
+        (f"controller.{name}", vals, n, _GAIN_UNITS[name])
+        for name, vals, n in (("K_t", c.K_t, 3), ("K_o", c.K_o, 3), ("K_d", c.K_d, 6))
+    ]
+    for i, k in enumerate(sc.reference.keyframes):
+        for name in ("K_t", "K_o"):
+            if getattr(k, name) is not None:
+                gains.append((f"reference.keyframes[{i}].{name}", getattr(k, name), 3,
+                              _GAIN_UNITS[name]))  # fmt: skip
     try:
-        for name, vals, n in (("K_t", c.K_t, 3), ("K_o", c.K_o, 3), ("K_d", c.K_d, 6)):
-            M = _matrix(vals, n, f"controller.{name}", _GAIN_UNITS[name], symmetric=True)
-            require_positive_definite(f"controller.{name}", M)
+        for label, vals, n, unit in gains:
+            M = _matrix(vals, n, label, unit, symmetric=True)
+            require_positive_definite(label, M)
     except ValueError as e:
         raise ScenarioError(f"{src}: {e}") from None
+    t = c.tank
+    if not t.min <= t.initial <= t.max:
+        raise ScenarioError(
+            f"{src}: controller.tank needs min <= initial <= max; got min={t.min}, "
+            f"initial={t.initial}, max={t.max} (J)"
+        )
 
 
 # ------------------------------------------------------------------ building
+def _stiffness_keyframes(sc: Scenario, ctrl):
+    """The (t, K_t, K_o) table of a scenario whose keyframes set a stiffness, or
+    None: the controller's gains at t = 0, then each keyframe that sets K_t or
+    K_o (the other one carried over from the previous entry)."""
+    keys = [k for k in sc.reference.keyframes if k.K_t is not None or k.K_o is not None]
+    if not keys:
+        return None
+    rows = [(0.0, ctrl.K_t, ctrl.K_o)]
+    for k in sorted(keys, key=lambda k: k.t):
+        Kt = rows[-1][1] if k.K_t is None else _matrix(k.K_t, 3, "K_t", _GAIN_UNITS["K_t"])
+        Ko = rows[-1][2] if k.K_o is None else _matrix(k.K_o, 3, "K_o", _GAIN_UNITS["K_o"])
+        if k.t == rows[-1][0]:
+            rows[-1] = (k.t, Kt, Ko)
+        else:
+            rows.append((k.t, Kt, Ko))
+    return rows
+
+
 def build(sc: Scenario):
     """Turn a scenario into (Simulator, H0, T0) ready to run."""
     from phuav.control.ebpbc import EBPBC
@@ -385,6 +452,16 @@ def build(sc: Scenario):
         mass=c.mass if c.mass is not None else veh.mass,
         H_B_CS=H_B_CS,
     )
+    ref = Schedule([k.model_dump(exclude={"K_t", "K_o"}) for k in sc.reference.keyframes],
+                   sc.reference.interpolation)  # fmt: skip
+    stiffness = _stiffness_keyframes(sc, ctrl)
+    if c.tank.enabled or stiffness is not None:
+        from phuav.control.tank import TankEBPBC
+
+        ctrl = TankEBPBC(
+            ebpbc=ctrl, initial=c.tank.initial, min=c.tank.min, max=c.tank.max,
+            stiffness=stiffness, enforce=c.tank.enabled, H_ID0=ref(0.0),
+        )  # fmt: skip
     e = sc.environment
     wall = None
     if e.wall is not None:
@@ -400,7 +477,6 @@ def build(sc: Scenario):
         )
     wind = Wind(**{**e.wind.model_dump(), "mean": tuple(e.wind.mean)}) if e.wind else None
     env = Environment(wall=wall, wind=wind)
-    ref = Schedule([k.model_dump() for k in sc.reference.keyframes], sc.reference.interpolation)
     sim = Simulator(
         veh,
         ctrl,
@@ -411,6 +487,7 @@ def build(sc: Scenario):
         ideal=sc.ideal,
         seed=sc.seed,
         allocation_model=nominal,
+        allocation=v.allocation,
     )
     H0 = se3.make_pose(se3.rpy_to_R(*np.radians(sc.initial.rpy_deg)), np.array(sc.initial.position))
     T0 = np.array(sc.initial.twist)
