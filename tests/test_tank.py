@@ -1,0 +1,178 @@
+"""The energy tank, variable stiffness and priority allocation (docs/model.md §2.4, §3.8).
+
+Expected values come from outside the code under test: scipy's bounded least
+squares for the allocation, the closed form ½ Δk |ξ|² of the spring (33) for
+a stiffness step, and the tank's bounds and ledger as docs/model.md states
+them.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear
+
+from phuav.app.schema import build, load_scenario
+from phuav.control.tank import TANK_STATE, TankEBPBC
+from phuav.model.vehicle import TORQUE_WEIGHT, Hexarotor, allocate
+
+FLOWS = ["tank_damp", "tank_mismatch", "tank_sat", "tank_ref", "tank_spill", "tank_unpaid"]
+
+
+def _run(name, duration=None, **overrides):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the paper's K_o breaks Assumption 1 (known)
+        sc = load_scenario(name, overrides=[f"{k}={v}" for k, v in overrides.items()])
+        sim, H0, T0 = build(sc)
+        return sim.run(duration or sc.duration, H0=H0, T0=T0), sim
+
+
+# ------------------------------------------------------------ allocation
+@pytest.mark.parametrize("mode", ["priority", "priority-force"])
+def test_priority_allocation_is_scipys_bounded_least_squares(mode):
+    """λ* = argmin ‖S (M λ − W)‖ over the thrust box, against scipy's lsq_linear
+    (an independent solver): to 1e-7 N, a few orders above both solvers' tolerances."""
+    v = Hexarotor.betax()
+    M, Mp = v.allocation_matrix, v.allocation_pinv
+    lo, hi = v.thrust_min, v.thrust_max
+    w = TORQUE_WEIGHT if mode == "priority" else 1.0 / TORQUE_WEIGHT
+    S = np.diag([w] * 3 + [1.0] * 3)
+    rng = np.random.default_rng(7)
+    hover = np.array([0, 0, 0, 0, 0, v.mass * 9.81])
+    n_sat = 0
+    for _ in range(200):
+        W = hover + rng.normal(0, [0.6, 0.6, 0.6, 6.0, 6.0, 6.0])
+        a = allocate(M, Mp, lo, hi, W, mode=mode)
+        ref = lsq_linear(S @ M, S @ W, bounds=(lo, hi), method="bvls", tol=1e-14)
+        np.testing.assert_allclose(a.thrust, ref.x, atol=1e-7)
+        n_sat += bool(np.any(a.saturated_low | a.saturated_high))
+        np.testing.assert_allclose(a.delta_wrench, M @ a.thrust - W, atol=1e-12)
+    assert n_sat > 50  # the draws do hit the limits
+
+
+def test_priority_equals_clip_inside_the_limits_and_keeps_torque_outside():
+    v = Hexarotor.betax()
+    M, Mp, lo, hi = v.allocation_matrix, v.allocation_pinv, v.thrust_min, v.thrust_max
+    inside = np.array([0.01, -0.02, 0.0, 0.3, 0.0, v.mass * 9.81])
+    a, b = (allocate(M, Mp, lo, hi, inside, mode=m) for m in ("clip", "priority"))
+    np.testing.assert_array_equal(a.thrust, b.thrust)
+    # 17 N forward at hover: beyond the ~9.6 N the rotors can give
+    W = np.array([0.0, 0.0, 0.0, 17.0, 0.0, v.mass * 9.81])
+    c, p = (allocate(M, Mp, lo, hi, W, mode=m) for m in ("clip", "priority"))
+    assert np.any(c.saturated_low | c.saturated_high)
+    # clipping twists the vehicle; the priority allocation loses far less torque
+    assert np.linalg.norm(p.delta_wrench[:3]) < 0.2 * np.linalg.norm(c.delta_wrench[:3])
+    assert np.all(p.thrust >= lo - 1e-12) and np.all(p.thrust <= hi + 1e-12)
+
+
+def test_allocation_mode_is_validated():
+    v = Hexarotor.betax()
+    with pytest.raises(ValueError, match="allocation must be one of"):
+        allocate(v.allocation_matrix, v.allocation_pinv, v.thrust_min, v.thrust_max,
+                 np.zeros(6), mode="qp")  # fmt: skip
+
+
+# ------------------------------------------------------------ the tank
+def _ideal_stiffness_step(T0):
+    """An ideal run whose isotropic K_t steps from 10 to 30 N/m at the first tick,
+    the vehicle 0.2 m from its set-point."""
+    res, sim = _run(
+        "free-flight",
+        duration=0.5,
+        ideal="true",
+        **{
+            "controller.K_t": "[10,10,10]",
+            "controller.tank.enabled": "true",
+            "controller.tank.initial": str(T0),
+            "controller.tank.min": "0.1",
+            "controller.tank.max": "50",
+            "reference.keyframes": "[{t=0.0, position=[0.2,0,1.5]}, {t=0.01, position=[0.2,0,1.5], "
+            "K_t=[30,30,30]}]",
+            "initial.position": "[0,0,1.5]",
+        },
+    )
+    return res.to_pandas(), sim
+
+
+def test_the_tank_pays_a_stiffness_step_by_the_closed_form():
+    """ΔV = ½ Δk |ξ|² for an isotropic stiffness change (33), ξ the position of
+    Ψ_CS in Ψ_D at the tick (ideal loop: the estimate is the state)."""
+    d, sim = _ideal_stiffness_step(T0=5.0)
+    row = d[np.isclose(d.t, 0.01)].iloc[0]
+    xi = np.array([row.x - 0.2, row.y, row.z - 1.5])
+    expected = 0.5 * 20.0 * xi @ xi
+    assert row.ctrl_tank_ref == pytest.approx(expected, rel=1e-9)
+    assert row.ctrl_Kt_0 == 30.0 and row.ctrl_Kt_4 == 30.0
+    # the loop's own account of the potential jump (E_ref) agrees
+    assert row.E_ref == pytest.approx(expected, rel=1e-9)
+
+
+def test_a_tank_that_cannot_pay_moves_the_stiffness_part_way():
+    """With T(0) − T_min below the cost, K* stops where ½ (K* − 10) |ξ|² = T(0) − T_min."""
+    d, _ = _ideal_stiffness_step(T0=0.2)
+    row = d[np.isclose(d.t, 0.01)].iloc[0]
+    xi2 = (row.x - 0.2) ** 2 + row.y**2 + (row.z - 1.5) ** 2
+    k_star = 10.0 + 2.0 * (0.2 - 0.1) / xi2
+    assert 10.0 < row.ctrl_Kt_0 < 30.0
+    assert row.ctrl_Kt_0 == pytest.approx(k_star, rel=1e-6)  # 2⁻²⁴ of the way
+    assert row.ctrl_tank == pytest.approx(0.1, abs=1e-6)
+    assert d.ctrl_tank.min() >= 0.1 - 1e-12
+
+
+def _ledger_residual(d, T0):
+    flows = d.ctrl_tank_damp - d.ctrl_tank_mismatch - d.ctrl_tank_sat - d.ctrl_tank_ref
+    flows = flows - d.ctrl_tank_spill + d.ctrl_tank_unpaid
+    return float(np.max(np.abs(d.ctrl_tank - (T0 + flows))))
+
+
+def test_wall_push_stiff_stays_at_the_force_limit_with_the_tank_in_bounds():
+    """The built-in wall-push-stiff (K_t = 20, tank, priority) over its full 160 s:
+    it does not diverge, the force settles near the limit, the tank stays in
+    [T_min, T_max] and pays everything (no unpaid energy), its ledger closes, and
+    the exact energy balance closes as tightly as the paper's runs."""
+    res, sim = _run("wall-push-stiff")
+    assert res.ok, res.reason()
+    d = res.to_pandas()
+    assert d.ctrl_tank.min() >= 0.1 - 1e-12 and d.ctrl_tank.max() <= 10.0 + 1e-12
+    assert d.ctrl_tank_unpaid.iloc[-1] == 0.0
+    assert _ledger_residual(d, 5.0) < 1e-9
+    late = d[d.t > 140]
+    # README: the force settles from 12.4 N toward 10.5 N (the static limit is ~9.6 N level)
+    assert 9.5 < late.force_normal.mean() < 11.5
+    assert late.force_normal.min() > 5.0  # contact is kept
+    s = res.summary()
+    assert s["energy_balance_relative"] < 1e-8  # README: 2.9e-9 of max H_cl
+    # the tank's estimate of the set-point energy agrees with the loop's exact E_ref
+    # (README: to 0.1 %; estimate against truth, noise and latency apart)
+    assert d.ctrl_tank_ref.iloc[-1] == pytest.approx(d.E_ref.iloc[-1], rel=0.01)
+
+
+def test_without_the_tank_and_priority_the_stiff_push_diverges():
+    """The failure wall-push-stiff fixes (issue [2/6]): the paper's clip, no tank."""
+    res, _ = _run(
+        "wall-push-stiff",
+        **{"controller.tank.enabled": "false", "vehicle.allocation": "clip"},
+    )
+    assert not res.ok and "diverged" in res.reason()
+
+
+def test_tank_parameters_are_validated():
+    from phuav.control.ebpbc import EBPBC
+
+    eb = EBPBC(K_t=[12] * 3, K_o=[1, 2, 3], K_d=[1] * 6, mass=1.5)
+    with pytest.raises(ValueError, match="min <= initial <= max"):
+        TankEBPBC(ebpbc=eb, initial=20.0, min=0.1, max=10.0)
+    with pytest.raises(ValueError, match="finite energy > 0"):
+        TankEBPBC(ebpbc=eb, initial=1.0, min=0.0, max=10.0)
+    from phuav.app.schema import ScenarioError
+
+    with pytest.raises(ScenarioError, match="controller.tank needs min <= initial <= max"):
+        load_scenario("wall-push-stiff", overrides=["controller.tank.initial=50"])
+
+
+def test_tank_state_is_logged_with_one_column_per_flow():
+    names = TANK_STATE.entry_names()
+    for f in ["tank"] + FLOWS:
+        assert f in names
