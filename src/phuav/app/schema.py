@@ -10,6 +10,7 @@ in ``phuav/app/scenarios/``; ``phuav show NAME`` prints one for copying.
 from __future__ import annotations
 
 import difflib
+import math
 import tomllib
 import types
 import typing
@@ -168,6 +169,11 @@ class WallCfg(_Model):
     friction: float = Field(0.3, ge=0, description="Coulomb coefficient")
     friction_eps: float = Field(1.0e-2, gt=0, description="m/s, friction regularisation")
     sensor: SensorCfg = Field(default_factory=SensorCfg)
+    until: float | None = Field(
+        None,
+        gt=0,
+        description="s, the wall is withdrawn at this time (a contact loss); default: never",
+    )
 
 
 class WindCfg(_Model):
@@ -474,6 +480,7 @@ def build(sc: Scenario):
             friction=w.friction,
             friction_eps=w.friction_eps,
             sensor=ForceSensor(**w.sensor.model_dump()),
+            until=math.inf if w.until is None else w.until,
         )
     wind = Wind(**{**e.wind.model_dump(), "mean": tuple(e.wind.mean)}) if e.wind else None
     env = Environment(wall=wall, wind=wind)

@@ -51,6 +51,7 @@ ENV = Layout(
         ("eps", 1, "m/s", "friction regularisation speed"),
         ("drag_linear", 1, "N s/m", "linear drag"),
         ("drag_quadratic", 1, "N s^2/m^2", "quadratic drag"),
+        ("until", 1, "s", "the wall is removed at this time (inf: never; a contact loss)"),
     ],
 )
 E = ENV.idx
@@ -106,7 +107,13 @@ class ForceSensor:
 
 @dataclass(frozen=True)
 class Wall:
-    """A plane the tip can push on (unilateral, compliant, with friction)."""
+    """A plane the tip can push on (unilateral, compliant, with friction).
+
+    ``until`` (s): the wall is withdrawn at this controller tick (a panel that
+    gives way, a door that opens: a contact loss, docs/model.md §5); its stored
+    elastic energy ½ k d² leaves with it and is booked in ``E_contact``.
+    Default: never.
+    """
 
     point: tuple[float, float, float] = (1.0, 0.0, 0.0)
     normal: tuple[float, float, float] = (-1.0, 0.0, 0.0)
@@ -115,6 +122,7 @@ class Wall:
     friction: float = 0.3
     friction_eps: float = 1.0e-2
     sensor: ForceSensor = field(default_factory=ForceSensor)
+    until: float = math.inf
 
     def __post_init__(self):
         p = _vec3("wall.point", self.point)
@@ -130,6 +138,8 @@ class Wall:
         nonneg("wall.friction", self.friction, "Coulomb coefficient")
         if not float(self.friction_eps) > 0:
             raise ValueError(f"wall.friction_eps must be > 0 m/s; got {self.friction_eps}")
+        if not float(self.until) > 0:  # NaN fails too
+            raise ValueError(f"wall.until must be a time > 0 s (or inf: never); got {self.until}")
 
 
 @dataclass(frozen=True)
@@ -192,6 +202,7 @@ class Environment:
             e[E.c] = w.damping
             e[E.mu] = w.friction
             e[E.eps] = w.friction_eps
+            e[E.until] = w.until
         if self.wind is not None:
             e[E.drag_linear] = self.wind.drag_linear
             e[E.drag_quadratic] = self.wind.drag_quadratic

@@ -48,6 +48,8 @@ from phuav.model.dynamics import _tip_into, _twist_into
 from phuav.model.environment import (
     CI,
     CONTACT_SIZE,
+    E,
+    _gap,
     _gust_advance,
     _sensed_body_wrench,
     _sensor_read_into,
@@ -216,6 +218,20 @@ def _potential_at(v, fns, q, H_ref, x):
 
 
 @core
+def _withdraw_wall(v, q, Jinv):
+    """Remove the wall (a contact loss at ``Wall.until``): its stored energy
+    ½ k d² goes with it, booked in E_contact so that the balance still closes,
+    and the contact state is that of no wall."""
+    env, veh = q.env, q.veh
+    d = _gap(env, v.H, veh[V.r_E : V.r_E + 3])
+    if d > 0.0:
+        v.acc[K.A.E_contact] += 0.5 * env[E.k] * d * d
+    env[E.wall] = 0.0
+    K._contact_at(Body(v.H, v.P, v.wr, v.acc), Plant(veh, q.rot, env), Drive(v.held, v.held),
+                  Jinv, v.contact)  # fmt: skip
+
+
+@core
 def _tick_begin(k, ref, rtw, v, q, fns, gp, nz):
     """First part of tick k of one vehicle (see the module docstring)."""
     veh, S_ = q.veh, v.S
@@ -244,6 +260,8 @@ def _tick_begin(k, ref, rtw, v, q, fns, gp, nz):
         inp.dW_c[i] = held[HD.dW_c + i]  # the last tick's (zeros before the first)
     for i in range(3):
         held[HD.wind + i] = gp[G.wind_mean + i] + S_[S.gust + i]
+    if q.env[E.wall] > 0.5 and inp.t >= q.env[E.until]:
+        _withdraw_wall(v, q, Jinv)
     if k == 0:  # the contact at the initial state
         K._contact_at(Body(v.H, v.P, v.wr, v.acc), Plant(veh, q.rot, q.env), Drive(held, held),
                       Jinv, v.contact)  # fmt: skip

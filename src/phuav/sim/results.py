@@ -18,7 +18,7 @@ from phuav._layout import Layout
 from phuav.lie import se3
 from phuav.lie.se3 import _so3_log_into
 from phuav.model.dynamics import _kinetic_into
-from phuav.model.environment import E, _gap
+from phuav.model.environment import E_SIZE, E, _gap
 from phuav.model.vehicle import per_vehicle
 from phuav.sim import kernel as K
 
@@ -31,6 +31,7 @@ __all__ = [
     "describe_column",
     "derive_energies",
     "energy_constants",
+    "contact_loss_metrics",
 ]
 
 
@@ -492,11 +493,21 @@ def _energy_terms(H, P, acc, veh, env, c, out):
 
 
 @njit(**JIT)
-def _energies_series(H, P, acc, E_ref, Hp, veh, env, m_hat, has_ctrl, out):
+def _energies_series(t, H, P, acc, E_ref, Hp, veh, env, m_hat, has_ctrl, out):
+    """:func:`_energy_terms` of every sample; ``env`` the rows as the run began
+    (a wall withdrawn at ``until`` is absent from the samples at t ≥ until,
+    as in the loop)."""
+    gone = local(E_SIZE)
     for k in range(H.shape[0]):
         for i in range(H.shape[1]):
             c = EnergyInputs(E_ref[k, i], Hp[k, i], m_hat[i], has_ctrl)
-            _energy_terms(H[k, i], P[k, i], acc[k, i], veh[i], env[i], c, out[k, i])
+            e = env[i]
+            if e[E.wall] > 0.5 and t[k] >= e[E.until]:
+                for j in range(E_SIZE):
+                    gone[j] = e[j]
+                gone[E.wall] = 0.0
+                e = gone
+            _energy_terms(H[k, i], P[k, i], acc[k, i], veh[i], e, c, out[k, i])
 
 
 def derive_energies(s, c, potential, balance0=None) -> dict:
@@ -513,6 +524,7 @@ def derive_energies(s, c, potential, balance0=None) -> dict:
     Hp = np.ascontiguousarray(np.broadcast_to(potential, Kn)) if has else np.zeros(Kn)
     e = np.empty(Kn + (ENERGY.size,))
     _energies_series(
+        np.ascontiguousarray(s["t"], dtype=np.float64),
         H,
         np.ascontiguousarray(s["P"]),
         np.ascontiguousarray(s["acc"]),
@@ -537,6 +549,35 @@ def derive_energies(s, c, potential, balance0=None) -> dict:
         # the set-point is that of the centre of stiffness (the tip in interaction)
         out["H_CS"] = H @ c["H_B_CS"]
     return out
+
+
+def contact_loss_metrics(result, until, point, normal, r_E, vehicle: int = 0) -> dict:
+    """What a contact loss (a wall withdrawn at ``until``, s) did to one vehicle.
+
+    ``point``, ``normal`` (unit, out of the wall) the wall's plane, ``r_E`` the
+    tip in Ψ_B.  Returns the controller's spring energy H_p and the kinetic
+    energy just before the loss (J; H_p NaN without one), the peak speed of the
+    CoM (m/s) and peak kinetic energy (J) after it, and the tip's overshoot:
+    its largest depth past the lost wall's plane (m).  Needs a full log.
+    """
+    t = result.t
+    after = t >= until
+    if not after.any() or after.all():
+        raise ValueError(f"the log does not cover the contact loss at t = {until} s")
+    df = result.to_pandas(vehicle)
+    H = result.series["H"][:, vehicle]
+    tip = H[:, :3, 3] + np.einsum("kab,b->ka", H[:, :3, :3], np.asarray(r_E, dtype=np.float64))
+    depth = (np.asarray(point) - tip) @ np.asarray(normal)
+    speed = np.sqrt(df["vx"] ** 2 + df["vy"] ** 2 + df["vz"] ** 2).to_numpy()
+    k = int(np.argmax(after)) - 1  # the last sample before the loss
+    return {
+        "t_loss_s": float(until),
+        "spring_energy_before_J": float(df["H_p"].iloc[k]) if "H_p" in df else float("nan"),
+        "kinetic_energy_before_J": float(df["E_kin"].iloc[k]),
+        "peak_speed_after_m_s": float(speed[after].max()),
+        "peak_kinetic_energy_after_J": float(df["E_kin"].to_numpy()[after].max()),
+        "overshoot_past_wall_m": float(max(depth[after].max(), 0.0)),
+    }
 
 
 #: A :class:`RunStats` row, one per vehicle.

@@ -315,6 +315,7 @@ class Simulator:
             has_energy = False
         fn_tuple = fns.as_tuple()
         env = np.broadcast_to(self.environment.params(), (N, E_SIZE)).copy()
+        env0 = env.copy()  # the loop withdraws a wall at its `until`: keep the start
         rng = np.random.default_rng(self.seed)
         rng_wind, rng_sense, rng_force = rng.spawn(3)
         gust = GustState(self.environment.wind, N, dt_c, rng_wind)
@@ -453,7 +454,7 @@ class Simulator:
             status=bt.status,
             fail_time=S[:, L.S.fail].copy(),
             vehicles=self.vehicles,
-            consts=energy_constants(veh, env, cm[:, L.CM.m_hat], has_energy, H_B_CS),
+            consts=energy_constants(veh, env0, cm[:, L.CM.m_hat], has_energy, H_B_CS),
             potential=Hp if has_energy else None,
             meta={
                 "ideal": self.ideal,
