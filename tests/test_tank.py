@@ -176,3 +176,41 @@ def test_tank_state_is_logged_with_one_column_per_flow():
     names = TANK_STATE.entry_names()
     for f in ["tank"] + FLOWS:
         assert f in names
+
+
+# ------------------------------------------------------------ contact loss
+def _contact_loss(tank):
+    from phuav.sim.results import contact_loss_metrics
+
+    res, sim = _run("contact-loss", **{"controller.tank.enabled": tank})
+    w = sim.environment.wall
+    r_E = sim.vehicles[0].H_B_E[:3, 3]
+    return res, contact_loss_metrics(res, w.until, w.point, w.normal, r_E)
+
+
+def test_contact_loss_keeps_the_balance_and_the_tank_bounds_the_lurch():
+    """The wall gives way at t = 80 s while the tip pushes ~8 N.  The exact balance
+    stays closed across the loss (its stored ½ k d² is booked in E_contact); with
+    the 3 J tank the spring held at most what the tank let in, and the lurch is
+    smaller than without the tank (README: 2.60 against 4.33 J held; peak speed
+    0.92 against 1.04 m/s)."""
+    on, m_on = _contact_loss("true")
+    off, m_off = _contact_loss("false")
+    for res in (on, off):
+        assert res.ok, res.reason()
+        assert res.summary()["energy_balance_relative"] < 1e-8  # README: 1.4e-8 J
+        d = res.to_pandas()
+        assert d[d.t >= 80.0].force_normal.max() == 0.0  # no wall after the loss
+        assert d[d.t >= 80.0].V_wall.max() == 0.0
+    d = on.to_pandas()
+    before = d[(d.t > 70) & (d.t < 80)]
+    assert 7.0 < before.force_normal.mean() < 9.0  # "about 8 N"
+    # the spring can hold no more than T(0) − T_min (+ damping refills, tiny here)
+    assert m_on["spring_energy_before_J"] <= 3.0 - 0.1 + d.ctrl_tank_damp[d.t < 80].iloc[-1]
+    assert m_off["spring_energy_before_J"] == pytest.approx(0.5 * 12.0 * 0.85**2, rel=0.01)
+    assert m_on["spring_energy_before_J"] < 0.7 * m_off["spring_energy_before_J"]
+    assert m_on["peak_speed_after_m_s"] < m_off["peak_speed_after_m_s"]
+    # the lurch spends the spring: its kinetic energy never exceeds what it held
+    for m in (m_on, m_off):
+        assert m["peak_kinetic_energy_after_J"] < m["spring_energy_before_J"]
+        assert m["overshoot_past_wall_m"] > 0.5  # the tip goes through where the wall was

@@ -283,6 +283,22 @@ def _print_summary(res, sc, out, wall, plots=True):
             con.print(
                 f"roll for t >= 130 s: mean {df['roll'][m].mean():.2f} deg, max drift {drift:.3f} m"
             )
+    w = sc.environment.wall
+    if w is not None and w.until is not None and res.t[-1] >= w.until:
+        from phuav.sim.results import contact_loss_metrics
+
+        # the tip in Ψ_B, as Hexarotor.betax places it (the CoM offset moves Ψ_B)
+        r_E = [sc.vehicle.ee_control_point - sc.vehicle.com_offset[0],
+               -sc.vehicle.com_offset[1], -sc.vehicle.com_offset[2]]  # fmt: skip
+        c = contact_loss_metrics(res, w.until, w.point, w.normal, r_E)
+        tank = " (tank on)" if sc.controller.tank.enabled else " (no tank)"
+        con.print(
+            f"contact loss at t = {w.until:g} s{tank}: the spring held "
+            f"{c['spring_energy_before_J']:.2f} J; after it peak speed "
+            f"{c['peak_speed_after_m_s']:.2f} m/s, peak kinetic energy "
+            f"{c['peak_kinetic_energy_after_J']:.2f} J, tip overshoot past the lost wall "
+            f"{c['overshoot_past_wall_m']:.3f} m"
+        )
     if sc.paper.notes:
         con.print(f"paper: {sc.paper.notes}")
     con.print(f"wrote {out}/log.csv, metadata.json" + (" and figures" if plots else ""))
