@@ -94,7 +94,7 @@ NOT_OFFSETS = {
     "ST_OK", "ST_NONFINITE", "ST_UNBOUNDED",  # status codes
     "CONTACT_REFINE", "MAX_SUBSTEPS",  # the contact substep rule
     "_DISC_POINTS", "MAX_EMBED_BYTES", "_FORMAT",  # drawing, report and part-file settings
-    "MAX_STIFFNESS_KEYFRAMES", "BISECTIONS",  # the tank's table size and bisection depth
+    "MAX_STIFFNESS_KEYFRAMES", "BISECTIONS", "MAX_DELAY_TICKS",  # the tank's table sizes
     "MAX_PRIORITY_ROTORS",  # the priority allocation's stack arrays
 }  # fmt: skip
 

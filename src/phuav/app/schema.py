@@ -462,11 +462,20 @@ def build(sc: Scenario):
                    sc.reference.interpolation)  # fmt: skip
     stiffness = _stiffness_keyframes(sc, ctrl)
     if c.tank.enabled or stiffness is not None:
-        from phuav.control.tank import TankEBPBC
+        from phuav.control.tank import MAX_DELAY_TICKS, TankEBPBC
+
+        ticks = int(round(sc.sensing.latency * sc.timing.control_rate))
+        if ticks > MAX_DELAY_TICKS and c.tank.enabled:
+            raise ScenarioError(
+                f"controller.tank: sensing.latency = {sc.sensing.latency} s is {ticks} controller "
+                f"ticks; the tank's passivity observer pairs at most {MAX_DELAY_TICKS}: lower "
+                "sensing.latency or timing.control_rate, or set controller.tank.enabled = false"
+            )
 
         ctrl = TankEBPBC(
             ebpbc=ctrl, initial=c.tank.initial, min=c.tank.min, max=c.tank.max,
             stiffness=stiffness, enforce=c.tank.enabled, H_ID0=ref(0.0),
+            delay=min(ticks, MAX_DELAY_TICKS),  # a watching tank's observer is only reported
         )  # fmt: skip
     e = sc.environment
     wall = None

@@ -45,7 +45,13 @@ from phuav.control.interface import ControllerSpec, compile_controller, input_ar
 from phuav.lie.se3 import _inv_into, _mul4_into, _se3_exp_into, _se3_log_into
 from phuav.model.checks import matrix, require_positive_definite
 
-__all__ = ["TankEBPBC", "TANK_STATE", "TANK_PARAMS", "MAX_STIFFNESS_KEYFRAMES"]
+__all__ = [
+    "TankEBPBC",
+    "TANK_STATE",
+    "TANK_PARAMS",
+    "MAX_STIFFNESS_KEYFRAMES",
+    "MAX_DELAY_TICKS",
+]
 
 EB_SIZE = EB.size
 E_ = EB.idx
@@ -53,6 +59,11 @@ E_ = EB.idx
 MAX_STIFFNESS_KEYFRAMES = 32
 #: Bisection halvings for a partial set-point move or retreat (2⁻²⁴ of the way).
 BISECTIONS = 24
+#: The leak of the observer's recent generation per tick (a ~10-tick window).
+GEN_WINDOW = 0.9
+#: Longest sensing latency, in controller ticks, the passivity observer pairs for.
+MAX_DELAY_TICKS = 4
+_HIST = MAX_DELAY_TICKS + 1
 
 #: The tank controller's parameters: the EB-PBC's block, then the tank's.
 TANK_PARAMS = Layout(
@@ -62,12 +73,18 @@ TANK_PARAMS = Layout(
         ("T_min", 1, "J", "lowest tank energy"),
         ("T_max", 1, "J", "highest tank energy (more is spilled)"),
         ("enforce", 1, "flag", "1: limit the moves and retreat; 0: only keep the ledger"),
+        ("delay", 1, "ticks", "sensing latency: the observer pairs a wrench with the "
+         "displacement measured this many ticks later"),
+        ("beta_min", 1, "", "lowest scale of the damping injection K_d"),
+        ("beta_down", 1, "", "its factor at a tick the tank is empty and the loop generated"),
+        ("beta_up", 1, "1/tick", "its recovery per tick otherwise"),
+        ("gen_max", 1, "J", "recent generation that triggers it even with energy in the tank"),
         ("n_k", 1, "", "stiffness keyframes in the table"),
         ("k_t", MAX_STIFFNESS_KEYFRAMES, "s", "their times (increasing)"),
         ("k_Kt", 9 * MAX_STIFFNESS_KEYFRAMES, "N/m", "K_t at each, row-major"),
         ("k_Ko", 9 * MAX_STIFFNESS_KEYFRAMES, "N m/rad", "K_o at each, row-major"),
     ],
-)
+)  # fmt: skip
 P_ = TANK_PARAMS.idx
 
 #: The tank controller's state (logged as ``ctrl_<name>``).
@@ -85,7 +102,10 @@ TANK_STATE = Layout(
         ("Kt", 9, "N/m", "virtual K*_t, row-major"),
         ("Ko", 9, "N m/rad", "virtual K*_o, row-major"),
         ("prev", 12, "m", "last tick's estimated pose (R row-major, position)"),
-        ("W_prev", 6, "N m, N", "last tick's wrench"),
+        ("W_hist", 6 * _HIST, "N m, N", "the wrenches sent, newest first (W_{k−1}, W_{k−2}, …)"),
+        ("dW_hist", 6 * _HIST, "N m, N", "their allocation errors ΔW_c, newest first"),
+        ("beta", 1, "", "scale of the damping injection K_d in force (1: the paper's)"),
+        ("gen", 1, "J", "the observer's recent generation: leaky sum of E_mis"),
         ("t_prev", 1, "s", "last tick's time"),
         ("armed", 1, "flag", "1 after the first tick"),
     ],
@@ -129,10 +149,14 @@ def _set_stiffness(c, Kt, Ko):
 
 @inline_core
 def _block(p, x, c):
-    """The EB-PBC parameter block with the state's virtual stiffnesses."""
+    """The EB-PBC parameter block with the state's virtual stiffnesses and its
+    damping injection scaled by β."""
     for j in range(EB_SIZE):
         c[j] = p[P_.eb + j]
     _set_stiffness(c, x[X.Kt : X.Kt + 9], x[X.Ko : X.Ko + 9])
+    b = x[X.beta]
+    for j in range(36):
+        c[E_.K_d + j] *= b
 
 
 @inline_core
@@ -204,6 +228,15 @@ def _bisect(p, H, mv, V0, bound, end, grow):
     return _move_cost(p, H, mv, good, end) - V0
 
 
+@inline_core
+def _push(x, off, w):
+    """Shift the wrench history x[off : off + 6·_HIST] by one and put w first."""
+    for j in range(6 * _HIST - 1, 5, -1):
+        x[off + j] = x[off + j - 6]
+    for j in range(6):
+        x[off + j] = w[j]
+
+
 @core
 def _storage(p, x, H):
     """S(H) = H_p(H; H*_D, K*) − m̂ g z: the controller's storage seen from its port."""
@@ -228,19 +261,34 @@ def _observe(inp, p, x, H, xn):
     _mul4_into(Hpi, H, dH)
     dq = local(6)
     _se3_log_into(dH, dq)
+    # the displacement measured now happened `delay` ticks ago, under the wrench
+    # sent then (docs/model.md §3.8)
+    d = 6 * int(p[P_.delay])
     e_del = 0.0
     e_sat = 0.0
     for j in range(6):
-        e_del += x[X.W_prev + j] * dq[j]
-        e_sat += inp.dW_c[j] * dq[j]
+        e_del += x[X.W_hist + d + j] * dq[j]
+        e_sat += xn[X.dW_hist + d + j] * dq[j]
     dt = inp.t - x[X.t_prev]
-    d_hat = _damping_power(p[P_.eb : P_.eb + EB_SIZE], inp.T) * max(dt, 0.0)
+    c = local(EB_SIZE)
+    _block(p, x, c)
+    d_hat = _damping_power(c, inp.T) * max(dt, 0.0)
     e_mis = e_del + _storage(p, x, H) - _storage(p, x, Hp) + d_hat
     e_sat = max(e_sat, 0.0)
+    T1 = T + d_hat - e_mis - e_sat
+    # the passivity controller: when the loop generated more than gen_max over the
+    # last ~10 ticks, the damping injection (the term that latency and the hold
+    # turn active) is scaled down; it recovers while the loop is passive
+    w = GEN_WINDOW * x[X.gen] + e_mis
+    xn[X.gen] = w
+    if p[P_.enforce] > 0.5 and w > p[P_.gen_max]:
+        xn[X.beta] = max(p[P_.beta_min], x[X.beta] * p[P_.beta_down])
+    else:
+        xn[X.beta] = min(1.0, x[X.beta] + p[P_.beta_up])
     xn[X.tank_damp] += d_hat
     xn[X.tank_mismatch] += e_mis
     xn[X.tank_sat] += e_sat
-    return T + d_hat - e_mis - e_sat
+    return T1
 
 
 @core
@@ -248,6 +296,7 @@ def _tank_update(inp, p, x, W, xn):
     """The tank controller's tick (docs/model.md §3.8)."""
     for j in range(x.shape[0]):
         xn[j] = x[j]
+    _push(xn, X.dW_hist, inp.dW_c)  # ΔW_{k−1}: dW_hist[j] = ΔW_{k−1−j}
     H, _, Href = input_arrays(inp)
     T = _observe(inp, p, x, H, xn)
     T_min = p[P_.T_min]
@@ -310,8 +359,7 @@ def _tank_update(inp, p, x, W, xn):
         T = T_max
     xn[X.tank] = T
     _pose_to(H, xn, X.prev)
-    for j in range(6):
-        xn[X.W_prev + j] = W[j]
+    _push(xn, X.W_hist, W)  # W_hist[j] = W_{k−j}: at the next tick, W_{k+1−1−j}
     xn[X.t_prev] = inp.t
     xn[X.armed] = 1.0
 
@@ -340,7 +388,10 @@ def _potential(inp, p, x):
 
 
 def _dissipation(inp, p, x):
-    return _damping_power(p[P_.eb : P_.eb + EB_SIZE], inp.T)
+    """β Tᵀ K_d T (51), with the damping scale in force."""
+    c = local(EB_SIZE)
+    _block(p, x, c)
+    return _damping_power(c, inp.T)
 
 
 _FUNCTIONS = None
@@ -377,10 +428,18 @@ class TankEBPBC:
     enforce : True limits the moves and retreats the set-point when the tank is
         low; False only keeps the ledger (every move goes through).
     H_ID0 : (4, 4) the initial virtual set-point (the reference at t = 0).
+    delay : the sensing latency in controller ticks (0 to MAX_DELAY_TICKS): the
+        passivity observer pairs each wrench with the displacement measured that
+        much later, when it actually happened.
+    beta_min, beta_down, beta_up : the passivity controller: at a tick the tank
+        is empty and the observer saw the loop generate energy, the damping
+        injection's scale β is multiplied by ``beta_down`` (not below
+        ``beta_min``); otherwise it recovers by ``beta_up`` per tick, up to 1.
     """
 
     def __init__(self, *, ebpbc: EBPBC, initial=5.0, min=0.1, max=10.0, stiffness=None,
-                 enforce=True, H_ID0=None):  # fmt: skip
+                 enforce=True, H_ID0=None, delay=0, beta_min=0.1, beta_down=0.8,
+                 beta_up=0.002, gen_max=0.05):  # fmt: skip
         self.ebpbc = ebpbc
         self.T0 = _positive("initial", initial)
         self.T_min = _positive("min", min)
@@ -391,6 +450,13 @@ class TankEBPBC:
                 f"initial={initial}, max={max} (J)"
             )
         self.enforce = bool(enforce)
+        if not (isinstance(delay, (int, np.integer)) and 0 <= delay <= MAX_DELAY_TICKS):
+            raise ValueError(
+                f"tank delay must be a whole number of controller ticks in [0, "
+                f"{MAX_DELAY_TICKS}] (the sensing latency over the controller period); got "
+                f"{delay!r}"
+            )
+        self.delay = int(delay)
         kf = stiffness or [(0.0, ebpbc.K_t, ebpbc.K_o)]
         if len(kf) > MAX_STIFFNESS_KEYFRAMES:
             raise ValueError(
@@ -412,6 +478,13 @@ class TankEBPBC:
         p[TANK_PARAMS.slice("eb")] = ebpbc.params
         p[P_.T_min], p[P_.T_max] = self.T_min, self.T_max
         p[P_.enforce] = 1.0 if self.enforce else 0.0
+        p[P_.delay] = self.delay
+        for name, v in (("beta_min", beta_min), ("beta_down", beta_down), ("beta_up", beta_up)):
+            v = float(v)
+            if not 0.0 < v <= 1.0:
+                raise ValueError(f"tank {name} must be in (0, 1]; got {v!r}")
+            p[getattr(P_, name)] = v
+        p[P_.gen_max] = _positive("gen_max", gen_max)
         p[P_.n_k] = len(rows)
         for i, (t, Kt, Ko) in enumerate(rows):
             p[P_.k_t + i] = t
@@ -429,6 +502,7 @@ class TankEBPBC:
         and the stiffness of the first keyframe."""
         x = np.zeros(TANK_STATE.size)
         x[X.tank] = self.T0
+        x[X.beta] = 1.0
         H = self.H_ID0
         x[TANK_STATE.slice("sp")] = np.concatenate([H[:3, :3].ravel(), H[:3, 3]])
         x[TANK_STATE.slice("prev")] = x[TANK_STATE.slice("sp")]
