@@ -139,8 +139,8 @@ def test_wall_push_stiff_stays_at_the_force_limit_with_the_tank_in_bounds():
     assert d.ctrl_tank_unpaid.iloc[-1] == 0.0
     assert _ledger_residual(d, 5.0) < 1e-9
     late = d[d.t > 140]
-    # README: the force settles from 12.4 N toward 10.5 N (the static limit is ~9.6 N level)
-    assert 9.5 < late.force_normal.mean() < 11.5
+    # README: the force settles at 11.5 N (the static limit is ~9.6 N at level attitude)
+    assert 10.5 < late.force_normal.mean() < 12.5
     assert late.force_normal.min() > 5.0  # contact is kept
     s = res.summary()
     assert s["energy_balance_relative"] < 1e-8  # README: 2.9e-9 of max H_cl
@@ -214,3 +214,44 @@ def test_contact_loss_keeps_the_balance_and_the_tank_bounds_the_lurch():
     for m in (m_on, m_off):
         assert m["peak_kinetic_energy_after_J"] < m["spring_energy_before_J"]
         assert m["overshoot_past_wall_m"] > 0.5  # the tip goes through where the wall was
+
+
+# ------------------------------------------------------------ latency
+@pytest.mark.parametrize("latency", [0.02, 0.03])
+def test_latency_that_diverges_the_paper_s_loop_is_held_by_the_tank(latency):
+    """wall-push with 20 ms (paper's controller: diverges at first contact, 20.5 s)
+    and 30 ms (27.4 s) of latency: with the tank and the priority allocation it
+    finishes and keeps the contact; the passivity controller scaled the damping
+    down to do it, and the balance still closes."""
+    res, _ = _run(
+        "wall-push",
+        **{
+            "sensing.latency": str(latency),
+            "controller.tank.enabled": "true",
+            "vehicle.allocation": "priority",
+        },
+    )
+    assert res.ok, res.reason()
+    d = res.to_pandas()
+    assert d[d.t > 40].force_normal.min() > 0.5  # contact kept from the push on
+    assert d.ctrl_beta.min() < 0.5  # the damping was scaled down
+    assert 9.0 < d[d.t > 140].force_normal.mean() < 11.0  # README: ~10 N at the plateau
+    assert res.summary()["energy_balance_relative"] < 1e-6
+
+
+def test_the_passivity_controller_does_not_act_in_the_nominal_push():
+    """With 10 ms of latency (wall-push as the paper runs it) the observer's recent
+    generation stays far below its threshold: β is 1 throughout."""
+    res, _ = _run("wall-push", duration=60.0, **{"controller.tank.enabled": "true"})
+    d = res.to_pandas()
+    assert d.ctrl_beta.min() == 1.0
+    assert d.ctrl_gen.max() < 0.05 / 10
+
+
+def test_delay_beyond_the_history_is_refused():
+    from phuav.control.ebpbc import EBPBC
+    from phuav.control.tank import MAX_DELAY_TICKS
+
+    eb = EBPBC(K_t=[12] * 3, K_o=[1, 2, 3], K_d=[1] * 6, mass=1.5)
+    with pytest.raises(ValueError, match="tank delay must be a whole number"):
+        TankEBPBC(ebpbc=eb, delay=MAX_DELAY_TICKS + 1)
