@@ -462,7 +462,7 @@ def build(sc: Scenario):
                    sc.reference.interpolation)  # fmt: skip
     stiffness = _stiffness_keyframes(sc, ctrl)
     if c.tank.enabled or stiffness is not None:
-        from phuav.control.tank import MAX_DELAY_TICKS, TankEBPBC
+        from phuav.control.tank import MAX_DELAY_TICKS, Observer, TankEBPBC
 
         ticks = int(round(sc.sensing.latency * sc.timing.control_rate))
         if ticks > MAX_DELAY_TICKS and c.tank.enabled:
@@ -475,7 +475,8 @@ def build(sc: Scenario):
         ctrl = TankEBPBC(
             ebpbc=ctrl, initial=c.tank.initial, min=c.tank.min, max=c.tank.max,
             stiffness=stiffness, enforce=c.tank.enabled, H_ID0=ref(0.0),
-            delay=min(ticks, MAX_DELAY_TICKS),  # a watching tank's observer is only reported
+            # a watching tank's observer is only reported: its delay may be clipped
+            observer=Observer(min(ticks, MAX_DELAY_TICKS), 0.0 if sc.ideal else v.tau_m),
         )  # fmt: skip
     e = sc.environment
     wall = None

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from collections import namedtuple
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -47,6 +48,8 @@ from phuav.model.checks import matrix, require_positive_definite
 
 __all__ = [
     "TankEBPBC",
+    "Observer",
+    "Passivity",
     "TANK_STATE",
     "TANK_PARAMS",
     "MAX_STIFFNESS_KEYFRAMES",
@@ -75,6 +78,7 @@ TANK_PARAMS = Layout(
         ("enforce", 1, "flag", "1: limit the moves and retreat; 0: only keep the ledger"),
         ("delay", 1, "ticks", "sensing latency: the observer pairs a wrench with the "
          "displacement measured this many ticks later"),
+        ("tau_m", 1, "s", "motor time constant the observer models (0: none)"),
         ("beta_min", 1, "", "lowest scale of the damping injection K_d"),
         ("beta_down", 1, "", "its factor at a tick the tank is empty and the loop generated"),
         ("beta_up", 1, "1/tick", "its recovery per tick otherwise"),
@@ -102,8 +106,16 @@ TANK_STATE = Layout(
         ("Kt", 9, "N/m", "virtual K*_t, row-major"),
         ("Ko", 9, "N m/rad", "virtual K*_o, row-major"),
         ("prev", 12, "m", "last tick's estimated pose (R row-major, position)"),
-        ("W_hist", 6 * _HIST, "N m, N", "the wrenches sent, newest first (W_{k−1}, W_{k−2}, …)"),
-        ("dW_hist", 6 * _HIST, "N m, N", "their allocation errors ΔW_c, newest first"),
+        ("W_last", 6, "N m, N", "the wrench sent at the last tick"),
+        ("lag_w", 6, "N m, N", "the rotors' modelled wrench now (its desired part)"),
+        ("lag_d", 6, "N m, N", "and its saturation part (ΔW_c)"),
+        (
+            "W_hist",
+            6 * _HIST,
+            "N m, N",
+            "the modelled delivered wrench over each past tick, newest first",
+        ),
+        ("dW_hist", 6 * _HIST, "N m, N", "its saturation part, newest first"),
         ("beta", 1, "", "scale of the damping injection K_d in force (1: the paper's)"),
         ("gen", 1, "J", "the observer's recent generation: leaky sum of E_mis"),
         ("t_prev", 1, "s", "last tick's time"),
@@ -247,6 +259,35 @@ def _storage(p, x, H):
 
 
 @core
+def _delivered(inp, p, x, xn, dt):
+    """The wrench the rotors delivered over the last tick, modelled: the command
+    W_{k−1} + ΔW_{k−1} held, followed by a first-order lag τ_m (the motors, as
+    the kernel has them); its average over the tick, desired and saturation
+    parts apart, goes first in W_hist and dW_hist (docs/model.md §3.8)."""
+    tau = p[P_.tau_m]
+    if tau > 0.0 and dt > 0.0:
+        eps = math.exp(-dt / tau)
+        phi = tau / dt * (1.0 - eps)
+    else:
+        eps = 0.0
+        phi = 0.0
+    first = x[X.armed] < 1.5  # the motors start at their first command
+    avg_w = local(6)
+    avg_d = local(6)
+    for j in range(6):
+        w = x[X.W_last + j]
+        dw = inp.dW_c[j]
+        a = w if first else x[X.lag_w + j]
+        b = dw if first else x[X.lag_d + j]
+        avg_w[j] = w + (a - w) * phi
+        avg_d[j] = dw + (b - dw) * phi
+        xn[X.lag_w + j] = w + (a - w) * eps
+        xn[X.lag_d + j] = dw + (b - dw) * eps
+    _push(xn, X.W_hist, avg_w)
+    _push(xn, X.dW_hist, avg_d)
+
+
+@core
 def _observe(inp, p, x, H, xn):
     """The tank's flows over the last tick (docs/model.md §3.8) into ``xn``;
     returns the tank energy after them."""
@@ -261,15 +302,16 @@ def _observe(inp, p, x, H, xn):
     _mul4_into(Hpi, H, dH)
     dq = local(6)
     _se3_log_into(dH, dq)
+    dt = inp.t - x[X.t_prev]
+    _delivered(inp, p, x, xn, dt)
     # the displacement measured now happened `delay` ticks ago, under the wrench
-    # sent then (docs/model.md §3.8)
+    # delivered then (docs/model.md §3.8)
     d = 6 * int(p[P_.delay])
     e_del = 0.0
     e_sat = 0.0
     for j in range(6):
-        e_del += x[X.W_hist + d + j] * dq[j]
+        e_del += xn[X.W_hist + d + j] * dq[j]
         e_sat += xn[X.dW_hist + d + j] * dq[j]
-    dt = inp.t - x[X.t_prev]
     c = local(EB_SIZE)
     _block(p, x, c)
     d_hat = _damping_power(c, inp.T) * max(dt, 0.0)
@@ -296,7 +338,6 @@ def _tank_update(inp, p, x, W, xn):
     """The tank controller's tick (docs/model.md §3.8)."""
     for j in range(x.shape[0]):
         xn[j] = x[j]
-    _push(xn, X.dW_hist, inp.dW_c)  # ΔW_{k−1}: dW_hist[j] = ΔW_{k−1−j}
     H, _, Href = input_arrays(inp)
     T = _observe(inp, p, x, H, xn)
     T_min = p[P_.T_min]
@@ -359,9 +400,10 @@ def _tank_update(inp, p, x, W, xn):
         T = T_max
     xn[X.tank] = T
     _pose_to(H, xn, X.prev)
-    _push(xn, X.W_hist, W)  # W_hist[j] = W_{k−j}: at the next tick, W_{k+1−1−j}
+    for j in range(6):
+        xn[X.W_last + j] = W[j]
     xn[X.t_prev] = inp.t
-    xn[X.armed] = 1.0
+    xn[X.armed] = min(x[X.armed] + 1.0, 2.0)
 
 
 # ---------------------------------------------- the controller interface
@@ -414,6 +456,33 @@ def _positive(name, value):
     return v
 
 
+@dataclass(frozen=True)
+class Observer:
+    """What the tank's passivity observer knows of the loop (docs/model.md §3.8).
+
+    delay : the sensing latency in controller ticks (0 to MAX_DELAY_TICKS): each
+        wrench is paired with the displacement measured that much later.
+    tau_m : s, the motor time constant the observer models (0: the rotors deliver
+        the command at once, as in the ideal loop).
+    """
+
+    delay: int = 0
+    tau_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class Passivity:
+    """The passivity controller on the damping injection (docs/model.md §3.8):
+    when the observer's recent generation passes ``gen_max`` (J) the damping's
+    scale β is multiplied by ``beta_down`` (not below ``beta_min``); otherwise
+    it recovers by ``beta_up`` per tick, up to 1."""
+
+    beta_min: float = 0.1
+    beta_down: float = 0.8
+    beta_up: float = 0.002
+    gen_max: float = 0.15
+
+
 class TankEBPBC:
     """The EB-PBC (36)–(40) with an energy tank and variable stiffness (docs/model.md §3.8).
 
@@ -428,18 +497,13 @@ class TankEBPBC:
     enforce : True limits the moves and retreats the set-point when the tank is
         low; False only keeps the ledger (every move goes through).
     H_ID0 : (4, 4) the initial virtual set-point (the reference at t = 0).
-    delay : the sensing latency in controller ticks (0 to MAX_DELAY_TICKS): the
-        passivity observer pairs each wrench with the displacement measured that
-        much later, when it actually happened.
-    beta_min, beta_down, beta_up : the passivity controller: at a tick the tank
-        is empty and the observer saw the loop generate energy, the damping
-        injection's scale β is multiplied by ``beta_down`` (not below
-        ``beta_min``); otherwise it recovers by ``beta_up`` per tick, up to 1.
+    observer : :class:`Observer`, what the passivity observer knows of the loop
+        (the sensing latency in ticks, the motor time constant).
+    passivity : :class:`Passivity`, the passivity controller on the damping.
     """
 
     def __init__(self, *, ebpbc: EBPBC, initial=5.0, min=0.1, max=10.0, stiffness=None,
-                 enforce=True, H_ID0=None, delay=0, beta_min=0.1, beta_down=0.8,
-                 beta_up=0.002, gen_max=0.05):  # fmt: skip
+                 enforce=True, H_ID0=None, observer=None, passivity=None):  # fmt: skip
         self.ebpbc = ebpbc
         self.T0 = _positive("initial", initial)
         self.T_min = _positive("min", min)
@@ -450,6 +514,10 @@ class TankEBPBC:
                 f"initial={initial}, max={max} (J)"
             )
         self.enforce = bool(enforce)
+        observer = observer or Observer()
+        passivity = passivity or Passivity()
+        self.observer, self.passivity = observer, passivity
+        delay, tau_m = observer.delay, observer.tau_m
         if not (isinstance(delay, (int, np.integer)) and 0 <= delay <= MAX_DELAY_TICKS):
             raise ValueError(
                 f"tank delay must be a whole number of controller ticks in [0, "
@@ -479,12 +547,18 @@ class TankEBPBC:
         p[P_.T_min], p[P_.T_max] = self.T_min, self.T_max
         p[P_.enforce] = 1.0 if self.enforce else 0.0
         p[P_.delay] = self.delay
-        for name, v in (("beta_min", beta_min), ("beta_down", beta_down), ("beta_up", beta_up)):
+        tau_m = float(tau_m)
+        if not (math.isfinite(tau_m) and tau_m >= 0):
+            raise ValueError(f"tank tau_m must be a motor time constant >= 0 s; got {tau_m!r}")
+        p[P_.tau_m] = tau_m
+        pc = passivity
+        for name, v in (("beta_min", pc.beta_min), ("beta_down", pc.beta_down),
+                        ("beta_up", pc.beta_up)):  # fmt: skip
             v = float(v)
             if not 0.0 < v <= 1.0:
                 raise ValueError(f"tank {name} must be in (0, 1]; got {v!r}")
             p[getattr(P_, name)] = v
-        p[P_.gen_max] = _positive("gen_max", gen_max)
+        p[P_.gen_max] = _positive("gen_max", pc.gen_max)
         p[P_.n_k] = len(rows)
         for i, (t, Kt, Ko) in enumerate(rows):
             p[P_.k_t + i] = t
