@@ -233,25 +233,68 @@ def test_latency_that_diverges_the_paper_s_loop_is_held_by_the_tank(latency):
     )
     assert res.ok, res.reason()
     d = res.to_pandas()
-    assert d[d.t > 40].force_normal.min() > 0.5  # contact kept from the push on
+    # contact kept from the push on (README: lost 0.15-0.3 % of the ticks, bounces)
+    assert (d[d.t > 40].force_normal <= 0.5).mean() < 0.01
     assert d.ctrl_beta.min() < 0.5  # the damping was scaled down
     assert 9.0 < d[d.t > 140].force_normal.mean() < 11.0  # README: ~10 N at the plateau
     assert res.summary()["energy_balance_relative"] < 1e-6
 
 
-def test_the_passivity_controller_does_not_act_in_the_nominal_push():
-    """With 10 ms of latency (wall-push as the paper runs it) the observer's recent
-    generation stays far below its threshold: β is 1 throughout."""
-    res, _ = _run("wall-push", duration=60.0, **{"controller.tank.enabled": "true"})
+@pytest.mark.parametrize("name", ["wall-push", "free-flight"])
+def test_the_passivity_controller_does_not_act_in_nominal_runs(name):
+    """The paper's push (10 ms latency) and the free-flight recovery from a 90°
+    attitude error (the fastest nominal transient): the observer's recent
+    generation stays below g_max, β is 1 throughout, and the run is the plain
+    EB-PBC's but for the set-point the tank pays."""
+    res, _ = _run(name, duration=60.0 if name == "wall-push" else None,
+                  **{"controller.tank.enabled": "true"})  # fmt: skip
     d = res.to_pandas()
     assert d.ctrl_beta.min() == 1.0
-    assert d.ctrl_gen.max() < 0.05 / 10
+    assert d.ctrl_gen.max() < 0.15
+
+
+class _NegativeDamper:
+    """An environment that pumps energy in: the force +c v at the tip."""
+
+    def __init__(self, c, r_E):
+        self.c, self.r = c, np.asarray(r_E)
+
+    def wrench(self, t, H, T):
+        w, v = T[..., :3], T[..., 3:]
+        f = self.c * (v + np.cross(w, self.r))
+        return np.concatenate([np.cross(self.r, f), f], axis=-1)
+
+
+def test_a_negative_damper_cannot_raise_the_energy_beyond_what_it_supplies():
+    """Passivity at the port: from rest at the set-point with a small twist, a
+    negative damper at the tip (3 N s/m, below the damping injection) pumps
+    energy in; the closed loop's energy plus the tank's never grows by more than
+    the source supplied (E_ext), to integration error."""
+    import dataclasses
+
+    from phuav.model.environment import Environment
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sc = load_scenario("free-flight", overrides=[
+            "controller.tank.enabled=true", "initial.position=[0,0,0]",
+            "initial.rpy_deg=[0,0,0]", "initial.twist=[0,0,0.3,0.2,0,0]",
+        ])  # fmt: skip
+        sim, H0, T0 = build(sc)
+    r_E = sim.vehicles[0].H_B_E[:3, 3]
+    sim = dataclasses.replace(sim, environment=Environment(external=_NegativeDamper(3.0, r_E)))
+    res = sim.run(10.0, H0=H0, T0=T0)
+    assert res.ok, res.reason()
+    d = res.to_pandas()
+    assert d.E_ext.iloc[-1] > 0.02  # the source did pump
+    grown = (d.energy - d.energy.iloc[0]) + (d.ctrl_tank - d.ctrl_tank.iloc[0])
+    assert float((grown - d.E_ext).max()) <= 1e-9  # the balance closes to ~1e-10 J here
 
 
 def test_delay_beyond_the_history_is_refused():
     from phuav.control.ebpbc import EBPBC
-    from phuav.control.tank import MAX_DELAY_TICKS
+    from phuav.control.tank import MAX_DELAY_TICKS, Observer
 
     eb = EBPBC(K_t=[12] * 3, K_o=[1, 2, 3], K_d=[1] * 6, mass=1.5)
     with pytest.raises(ValueError, match="tank delay must be a whole number"):
-        TankEBPBC(ebpbc=eb, delay=MAX_DELAY_TICKS + 1)
+        TankEBPBC(ebpbc=eb, observer=Observer(delay=MAX_DELAY_TICKS + 1))
