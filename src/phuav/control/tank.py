@@ -16,8 +16,10 @@ rate on the estimated state:
 
 When the tank would fall below ``T_min`` the controller retreats the virtual
 set-point toward the vehicle until the released spring energy covers the
-deficit.  Everything is logged as the controller's state (``ctrl_tank`` and
-one cumulative column per flow, J).
+deficit; when the observer sees the loop generate energy faster than a
+threshold (latency, the hold), a passivity controller scales the damping
+injection down until it stops (:class:`Passivity`).  Everything is logged
+as the controller's state (``ctrl_tank`` and one cumulative column per flow, J).
 
 :class:`TankEBPBC` is a compiled controller of :mod:`phuav.control.interface`
 like :class:`~phuav.control.ebpbc.EBPBC`; ``enforce=False`` keeps the ledger
