@@ -184,15 +184,22 @@ def _run(args) -> int:
         warnings.simplefilter("always")
         sc = load_scenario(args.scenario, overrides)
         sim, H0, T0 = build(sc)
-    for w in caught:
-        print(f"phuav: warning: {w.message}", file=sys.stderr)
-    out = Path(args.out) if args.out else Path("out") / sc.name
+    # each warning once, one line; --quiet silences them (they are kept in metadata.json)
+    said = list(dict.fromkeys(str(w.message).strip().splitlines()[0] for w in caught))
+    if not args.quiet:
+        for m in said:
+            print(f"phuav: warning: {m}", file=sys.stderr)
+    # the ideal run has its own default folder: it must not replace the realistic one
+    default = Path("out") / (f"{sc.name}-ideal" if sc.ideal else sc.name)
+    out = Path(args.out) if args.out else default
+    _note_replaced_run(out, args.quiet)
     show = not args.quiet and sys.stderr.isatty()
     t0 = time.perf_counter()
     res = _run_with_progress(sim, sc, H0, T0, show)
     wall = time.perf_counter() - t0
     res.meta["scenario_name"] = sc.name
     res.meta["scenario"] = sc.model_dump(mode="json")  # as phuav.run does: figures read it
+    res.meta["warnings"] = said
     res.save(out, parquet=args.parquet, mat=args.mat)
     if not args.no_plots:
         from phuav.app.plotting import save_figures
@@ -204,6 +211,23 @@ def _run(args) -> int:
         animate(res, out / "animation.gif")
     _print_summary(res, sc, out, wall, plots=not args.no_plots)
     return 0 if res.ok else 3
+
+
+def _note_replaced_run(out: Path, quiet: bool) -> None:
+    """Say so when ``out`` already holds a run, which this one replaces."""
+    meta = out / "metadata.json"
+    if quiet or not meta.is_file():
+        return
+    import json
+
+    try:
+        m = json.loads(meta.read_text())
+        what = f"{m.get('scenario_name', '?')}, seed {m.get('seed', '?')}"
+        when = m.get("provenance", {}).get("created", "")
+    except (OSError, ValueError):
+        what, when = "unreadable metadata", ""
+    print(f"phuav: note: replacing the run in {out} ({what}{', ' + when if when else ''})",
+          file=sys.stderr)  # fmt: skip
 
 
 def _run_with_progress(sim, sc, H0, T0, show):
@@ -239,13 +263,20 @@ def _print_summary(res, sc, out, wall, plots=True):
         title=f"{sc.name} ({'ideal' if sc.ideal else 'realistic'} actuation)", show_header=False
     )
     tab.add_row("ended", s["reason"])
-    tab.add_row("settling time", _fmt(s["settling_time_s"], "s"))
+    t_move = s.get("settling_from_s", 0.0)
+    settle = _fmt(s["settling_time_s"], "s")
+    if t_move > 0 and res.t[-1] < t_move:
+        settle = f"does not apply: the set-point moves until t = {t_move:g} s"
+    elif t_move > 0:  # a moving set-point: settling counts from its last move
+        settle += f" after the last set-point move (t = {t_move:g} s)"
+    tab.add_row("settling time", settle)
     tab.add_row(
         "max / final position error",
         f"{s['max_position_error_m']:.3f} / {s['final_position_error_m']:.4f} m",
     )
     tab.add_row("max attitude error", f"{s['max_attitude_error_deg']:.2f} deg")
-    tab.add_row("max contact force", f"{s['max_force_normal_N']:.2f} N")
+    if sc.environment.wall is not None:
+        tab.add_row("max contact force", f"{s['max_force_normal_N']:.2f} N")
     tab.add_row(
         "time saturated per rotor", ", ".join(f"{x:.1f}" for x in s["time_saturated_s"]) + " s"
     )

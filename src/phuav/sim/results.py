@@ -32,6 +32,7 @@ __all__ = [
     "derive_energies",
     "energy_constants",
     "contact_loss_metrics",
+    "provenance",
 ]
 
 
@@ -375,6 +376,7 @@ class Result:
         meta.update(
             columns=self.units(vehicle),
             phuav_version=__version__,
+            provenance=provenance(),
             scenario=scenario if scenario is not None else self.meta.get("scenario"),
             summary=self.summary(vehicle),
             status=self.status_of(vehicle).value,
@@ -551,6 +553,52 @@ def derive_energies(s, c, potential, balance0=None) -> dict:
     return out
 
 
+def provenance() -> dict:
+    """Where a result came from: versions, the checkout's commit (with a dirty
+    flag) when phuav runs from one, the platform, the command line, the UTC time
+    and the numba cache in use."""
+    import datetime
+    import platform
+    import subprocess
+    import sys
+
+    import numba
+
+    from phuav import __version__
+    from phuav._jit import CACHE_DIR
+
+    out = {
+        "phuav_version": __version__,
+        "git_commit": None,
+        "git_dirty": None,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "platform": platform.platform(),
+        "command": list(sys.argv),
+        "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+    }
+    root = Path(__file__).resolve().parents[3]  # src/phuav/sim/results.py -> the checkout
+    if (root / ".git").exists():
+        try:
+            git = ["git", "-C", str(root)]
+
+            def run(*a):
+                return subprocess.run(git + list(a), capture_output=True, text=True, timeout=5)
+
+            out["git_commit"] = run("rev-parse", "HEAD").stdout.strip() or None
+            status = run("status", "--porcelain", "--untracked-files=no").stdout
+            out["git_dirty"] = bool(status.strip())
+        except (OSError, subprocess.SubprocessError):
+            pass
+    cache = Path(CACHE_DIR) if CACHE_DIR else None
+    out["numba_cache"] = {
+        "dir": str(cache) if cache else numba.config.CACHE_DIR or None,
+        "compiled_kernels": len(list(cache.rglob("*.nbi"))) if cache and cache.is_dir() else None,
+    }
+    return out
+
+
 def contact_loss_metrics(result, until, point, normal, r_E, vehicle: int = 0) -> dict:
     """What a contact loss (a wall withdrawn at ``until``, s) did to one vehicle.
 
@@ -659,34 +707,41 @@ class RunStats:
     """Headline numbers of N runs, folded in sample by sample by :func:`_stats_update`.
 
     The simulator keeps them at every controller tick, whatever it logs.
-    Settling time: the first sample time after which the position error stays
-    below :attr:`POS_TOL` (m) and the attitude error below :attr:`ATT_TOL_DEG`.
+    Settling time: how long after ``t_from`` (the set-point's last move: its
+    last keyframe; 0 for a fixed one) the position error comes to stay below
+    :attr:`POS_TOL` (m) and the attitude error below :attr:`ATT_TOL_DEG`; 0 if
+    it never left them after ``t_from``, NaN if it is beyond them at the end
+    or the run ends before ``t_from``.
     """
 
     POS_TOL = POS_TOL
     ATT_TOL_DEG = ATT_TOL_DEG
 
-    def __init__(self, n: int, n_rotors: int, dt: float = np.nan):
+    def __init__(self, n: int, n_rotors: int, dt: float = np.nan, t_from: float = 0.0):
         self.rows = np.zeros((n, STATS.size))
         self.rows[:, ST.last_bad] = -np.inf
         self.rows[:, ST.max_bal] = np.nan
         self.rows[:, ST.max_hcl] = np.nan
         self.sat_time = np.zeros((n, n_rotors))
         self.dt = dt
+        self.t_from = float(t_from)
 
     def settling_time(self, i: int) -> float:
         r = self.rows[i]
+        if r[ST.t_last] < self.t_from:  # the set-point still moves at the end
+            return float("nan")
         if not r[ST.any_bad]:
             return 0.0
         if r[ST.fin_bad]:
             return float("nan")
-        return float(r[ST.last_bad] + self.dt)
+        return max(0.0, float(r[ST.last_bad] + self.dt) - self.t_from)
 
     def summary(self, i: int, reason: str) -> dict:
         r = self.rows[i]
         out = {
             "reason": reason,
             "settling_time_s": self.settling_time(i),
+            "settling_from_s": self.t_from,
             "max_position_error_m": float(r[ST.max_pos]),
             "final_position_error_m": float(r[ST.fin_pos]),
             "max_attitude_error_deg": float(r[ST.max_att]),

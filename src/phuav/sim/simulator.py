@@ -363,7 +363,10 @@ class Simulator:
         S[:, L.S.stop] = -1.0
         S[:, L.S.log_k] = -1.0
         S[:, L.STATE.slice("gust")] = gust.u
-        stats = RunStats(N, nr, dt_c)
+        # a keyframed set-point settles after its last move
+        ref = self.reference
+        t_from = float(ref.keyframes[-1].t) if isinstance(ref, Schedule) else 0.0
+        stats = RunStats(N, nr, dt_c, t_from=t_from)
         n_x = x.shape[1]
         bt = L.Batch(
             H=H, P=P, wr=np.zeros((N, nr)), acc=np.zeros((N, K.ACC_SIZE)),

@@ -1,0 +1,69 @@
+"""A newcomer's first runs ([5/6], items 3, 4, 6, 7): where a run goes, what it
+says once, what its summary means, and where it came from."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from test_cli import cli
+
+ASSUMPTION = "phuav: warning: Assumption 1 fails"
+
+
+def test_the_ideal_run_has_its_own_default_folder(tmp_path):
+    r = cli("run", "free-flight", "--ideal", "--duration", "0.2", "--no-plots", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "out" / "free-flight-ideal" / "log.csv").is_file()
+    assert not (tmp_path / "out" / "free-flight").exists()
+
+
+def test_a_replaced_run_is_announced(tmp_path):
+    args = ("run", "free-flight", "--duration", "0.2", "--no-plots", "--out", "o")
+    first = cli(*args, cwd=tmp_path)
+    second = cli(*args, cwd=tmp_path)
+    assert "replacing" not in first.stderr
+    assert "phuav: note: replacing the run in o (free-flight, seed 0" in second.stderr
+
+
+def test_warnings_once_per_run_silenced_by_quiet_and_kept_in_metadata(tmp_path):
+    loud = cli("run", "wall-push", "--duration", "0.2", "--no-plots", "--out", "a", cwd=tmp_path)
+    quiet = cli("run", "wall-push", "--duration", "0.2", "--no-plots", "--quiet", "--out", "b",
+                cwd=tmp_path)  # fmt: skip
+    assert loud.stderr.count(ASSUMPTION) == 1
+    assert ASSUMPTION not in quiet.stderr
+    meta = json.loads((tmp_path / "b" / "metadata.json").read_text())
+    assert len(meta["warnings"]) == 1 and meta["warnings"][0].startswith("Assumption 1 fails")
+
+
+def test_settling_counts_from_the_last_set_point_move(tmp_path):
+    """wall-push's set-point moves until t = 115 s: a 30 s run cannot have settled,
+    and the summary says so instead of "0.00 s"; free flight's fixed set-point
+    counts from t = 0."""
+    r = cli("run", "wall-push", "--duration", "30", "--no-plots", "--out", "w", cwd=tmp_path)
+    assert "does not apply: the set-point moves until" in r.stdout  # (the table wraps the rest)
+    s = json.loads((tmp_path / "w" / "metadata.json").read_text())["summary"]
+    assert math.isnan(s["settling_time_s"]) and s["settling_from_s"] == 115.0
+    r = cli("run", "free-flight", "--no-plots", "--out", "f", cwd=tmp_path)
+    s = json.loads((tmp_path / "f" / "metadata.json").read_text())["summary"]
+    assert s["settling_from_s"] == 0.0 and 0.0 < s["settling_time_s"] < 30.0
+    assert "after the last set-point move" not in r.stdout
+
+
+def test_contact_rows_only_with_a_wall(tmp_path):
+    ff = cli("run", "free-flight", "--duration", "0.2", "--no-plots", "--out", "f", cwd=tmp_path)
+    wp = cli("run", "wall-push", "--duration", "0.2", "--no-plots", "--out", "w", cwd=tmp_path)
+    assert "max contact force" not in ff.stdout and "max normal force" not in ff.stdout
+    assert "max contact force" in wp.stdout
+
+
+def test_metadata_says_where_the_run_came_from(tmp_path):
+    r = cli("run", "free-flight", "--duration", "0.2", "--no-plots", "--out", "f", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    p = json.loads((tmp_path / "f" / "metadata.json").read_text())["provenance"]
+    for key in ("phuav_version", "git_commit", "git_dirty", "python", "numpy", "numba",
+                "platform", "command", "created", "numba_cache"):  # fmt: skip
+        assert key in p, key
+    assert p["command"][1:4] == ["run", "free-flight", "--duration"]
+    assert p["created"].endswith("+00:00")  # UTC
+    assert p["numba_cache"]["compiled_kernels"] > 0  # this run compiled or loaded them
