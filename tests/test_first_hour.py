@@ -67,3 +67,14 @@ def test_metadata_says_where_the_run_came_from(tmp_path):
     assert p["command"][1:4] == ["run", "free-flight", "--duration"]
     assert p["created"].endswith("+00:00")  # UTC
     assert p["numba_cache"]["compiled_kernels"] > 0  # this run compiled or loaded them
+
+
+def test_the_report_shows_the_warnings_and_the_provenance(tmp_path):
+    r = cli("run", "free-flight", "--duration", "0.2", "--no-plots", "--quiet", "--out", "f",
+            cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    r = cli("report", "f", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    page = (tmp_path / "f" / "report.html").read_text()
+    assert "<h2>Warnings</h2>" in page and "Assumption 1 fails" in page
+    assert "<h2>Provenance</h2>" in page and "created (UTC)" in page

@@ -187,8 +187,10 @@ def _page(d, meta, columns, n_rows, t_span, images) -> str:
         f'<p><span class="status {"ok" if ok else "bad"}">{e(reason)}</span></p>',
         "<h2>Summary</h2>",
         _table(_summary_rows(summary)) if summary else "<p>No summary in metadata.json.</p>",
+        _warnings_block(meta.get("warnings")),
         "<h2>Run</h2>",
         _table(_run_rows(meta, d, n_rows, t_span, version, __version__)),
+        _provenance_block(meta.get("provenance")),
         '<h2 id="figures">Figures</h2>',
         "".join(_figure(p, mime, data) for p, mime, data in images)
         or f"<p>No figures in {e(str(d))} (the run was made with <code>--no-plots</code>).</p>",
@@ -214,6 +216,31 @@ def _page(d, meta, columns, n_rows, t_span, images) -> str:
         "",
     ]
     return "\n".join(p for p in parts if p)
+
+
+def _warnings_block(warnings) -> str:
+    """The run's warnings (metadata.json ``warnings``), as the CLI printed them."""
+    if not warnings:
+        return ""
+    items = "".join(f"<li>{html.escape(str(w))}</li>" for w in warnings)
+    return f'<h2>Warnings</h2><ul class="warnings">{items}</ul>'
+
+
+def _provenance_block(p) -> str:
+    """Where the run came from (metadata.json ``provenance``)."""
+    if not p:
+        return ""
+    commit = p.get("git_commit")
+    rows = [
+        ("created (UTC)", str(p.get("created", ""))),
+        ("command", " ".join(str(a) for a in p.get("command") or [])),
+        ("git commit", (commit + (" (dirty)" if p.get("git_dirty") else "")) if commit
+         else "not run from a git checkout"),
+        ("python / numpy / numba", f"{p.get('python')} / {p.get('numpy')} / {p.get('numba')}"),
+        ("platform", str(p.get("platform", ""))),
+        ("numba cache", str((p.get("numba_cache") or {}).get("dir", ""))),
+    ]  # fmt: skip
+    return "<h2>Provenance</h2>" + _table(rows)
 
 
 def _table(rows) -> str:
