@@ -78,3 +78,12 @@ def test_the_report_shows_the_warnings_and_the_provenance(tmp_path):
     page = (tmp_path / "f" / "report.html").read_text()
     assert "<h2>Warnings</h2>" in page and "Assumption 1 fails" in page
     assert "<h2>Provenance</h2>" in page and "created (UTC)" in page
+
+
+def test_the_animation_is_announced_and_named(tmp_path):
+    r = cli("run", "wall-push", "--duration", "0.5", "--no-plots", "--animate", "--out", "a",
+            cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "phuav: rendering a/animation.gif" in r.stderr
+    assert "animation.gif" in r.stdout.strip().splitlines()[-1]
+    assert (tmp_path / "a" / "animation.gif").stat().st_size > 0

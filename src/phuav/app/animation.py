@@ -293,7 +293,7 @@ def _scene(result, i, model, frames, speed):
         put(trace_tip, tip[: j + 1])
         text = f"t = {t[k]:7.2f} s"
         if abs(speed - 1.0) > 1e-3:
-            text += f"  (×{speed:.3g})"
+            text += f"  ({speed:.3g}× real time)"
         if wall is not None and f_n is not None:
             text += f"  F_n = {f_n[k]:5.2f} N"
         clock.set_text(text)

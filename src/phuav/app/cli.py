@@ -208,8 +208,11 @@ def _run(args) -> int:
     if args.animate:
         from phuav.app.animation import animate
 
+        if not args.quiet:
+            print(f"phuav: rendering {out / 'animation.gif'} (up to 300 frames, "
+                  "about 20 s)...", file=sys.stderr)  # fmt: skip
         animate(res, out / "animation.gif")
-    _print_summary(res, sc, out, wall, plots=not args.no_plots)
+    _print_summary(res, sc, out, wall, plots=not args.no_plots, animated=args.animate)
     return 0 if res.ok else 3
 
 
@@ -253,7 +256,7 @@ def _run_with_progress(sim, sc, H0, T0, show):
         return sim.run(sc.duration, H0=H0, T0=T0, progress=tick)
 
 
-def _print_summary(res, sc, out, wall, plots=True):
+def _print_summary(res, sc, out, wall, plots=True, animated=False):
     from rich.console import Console
     from rich.table import Table
 
@@ -332,7 +335,8 @@ def _print_summary(res, sc, out, wall, plots=True):
         )
     if sc.paper.notes:
         con.print(f"paper: {sc.paper.notes}")
-    con.print(f"wrote {out}/log.csv, metadata.json" + (" and figures" if plots else ""))
+    extra = [x for x, on in (("figures", plots), ("animation.gif", animated)) if on]
+    con.print(f"wrote {out}/log.csv, metadata.json" + (f" and {', '.join(extra)}" if extra else ""))
     if not res.ok:
         con.print(
             f"[red]run diverged: {res.reason()}[/red]; the log up to that point is in {out}. "
