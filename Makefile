@@ -20,6 +20,7 @@ $(VENV)/.installed-dev: pyproject.toml | $(BIN)/python
 	touch $@ $(VENV)/.installed
 
 run: $(VENV)/.installed
+	$(BIN)/phuav doctor --compile
 	$(BIN)/phuav run wall-push --out $(OUT)/wall-push
 	$(BIN)/phuav report $(OUT)/wall-push
 

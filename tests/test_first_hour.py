@@ -87,3 +87,26 @@ def test_the_animation_is_announced_and_named(tmp_path):
     assert "phuav: rendering a/animation.gif" in r.stderr
     assert "animation.gif" in r.stdout.strip().splitlines()[-1]
     assert (tmp_path / "a" / "animation.gif").stat().st_size > 0
+
+
+def test_first_use_says_it_compiles_and_keeps_it_out_of_the_run_time(tmp_path):
+    """With an empty numba cache the run announces the compile, times it apart,
+    and its own wall-clock is the warm one (item 1)."""
+    import os
+    import subprocess
+
+    from test_cli import PHUAV
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    r = subprocess.run([*PHUAV, "run", "free-flight", "--duration", "0.1", "--no-plots",
+                        "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, env=env, timeout=900)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "phuav: compiling phuav's kernels, once per install" in r.stderr
+    assert "not counted in the run's wall-clock" in r.stderr
+    wall = float(r.stdout.split("wall-clock")[1].split("│")[1].split()[0])
+    assert wall < 5.0  # the compile (tens of seconds) is not in it
+    d = subprocess.run([*PHUAV, "doctor"], capture_output=True, text=True, env=env, timeout=300)
+    assert d.returncode == 0, d.stderr
+    for line in ("numba cache: " + str(tmp_path / "cache"), "warm", "numba threads:", "Chromium"):
+        assert line in d.stdout, line

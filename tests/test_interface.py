@@ -96,6 +96,7 @@ NOT_OFFSETS = {
     "_DISC_POINTS", "MAX_EMBED_BYTES", "_FORMAT",  # drawing, report and part-file settings
     "MAX_STIFFNESS_KEYFRAMES", "BISECTIONS", "MAX_DELAY_TICKS",  # the tank's table sizes
     "MAX_PRIORITY_ROTORS",  # the priority allocation's stack arrays
+    "WARM_KERNELS",  # the CLI's test for a warm numba cache
 }  # fmt: skip
 
 

@@ -61,6 +61,10 @@ def _parser(sweep: bool = True) -> argparse.ArgumentParser:
 
         add_sweep_arguments(sw)
 
+    doc = sub.add_parser("doctor", help="versions, the numba cache, threads, Chromium")
+    doc.add_argument("--compile", action="store_true",
+                     help="compile (or load) phuav's kernels now, and time it")  # fmt: skip
+
     sub.add_parser("list", help="list the built-in scenarios")
     s = sub.add_parser("show", help="print a built-in scenario's TOML, for copying")
     s.add_argument("name")
@@ -136,6 +140,8 @@ def _dispatch(args) -> int:
                 sc = load_scenario(n)
             print(f"{n:16s} {sc.description}")
         return 0
+    if args.cmd == "doctor":
+        return _doctor(args)
     if args.cmd == "show":
         from phuav.app.schema import builtin_text
 
@@ -155,6 +161,72 @@ def _dispatch(args) -> int:
     return _run(args)
 
 
+def cache_state() -> tuple[str | None, int]:
+    """(the numba cache folder phuav uses, how many compiled kernels it holds)."""
+    import numba
+
+    from phuav._jit import CACHE_DIR
+
+    d = CACHE_DIR or numba.config.CACHE_DIR or None
+    n = len(list(Path(d).rglob("*.nbi"))) if d and Path(d).is_dir() else 0
+    return d, n
+
+
+#: Kernels in a warm cache after a run of a built-in scenario (fewer: still cold).
+WARM_KERNELS = 20
+
+
+def _warm_up(sc) -> float:
+    """Compile (or load) the kernels a run of ``sc`` needs, by running two of its
+    ticks; returns the seconds it took."""
+    from phuav.app.schema import build
+
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        short = sc.model_copy(update={"duration": 2.0 / sc.timing.control_rate})
+        sim, H0, T0 = build(short)
+        sim.run(short.duration, H0=H0, T0=T0)
+    return time.perf_counter() - t0
+
+
+def _doctor(args) -> int:
+    import os
+    import shutil
+
+    import numba
+
+    from phuav.sim.results import provenance
+
+    p = provenance()
+    d, n = cache_state()
+    print(f"phuav {p['phuav_version']}  python {p['python']}  numpy {p['numpy']}  "
+          f"numba {p['numba']}")  # fmt: skip
+    commit = p["git_commit"]
+    print(f"checkout: {commit + (' (dirty)' if p['git_dirty'] else '') if commit else 'none'}")
+    print(f"platform: {p['platform']}")
+    print(f"numba cache: {d} ({n} compiled kernels: "
+          f"{'warm' if n >= WARM_KERNELS else 'cold, the next run compiles them'})")  # fmt: skip
+    print(f"numba threads: {numba.get_num_threads()} (of {os.cpu_count()} CPUs; "
+          "NUMBA_NUM_THREADS sets it)")  # fmt: skip
+    chromium = next((shutil.which(c) for c in ("chromium", "chromium-browser", "google-chrome")
+                     if shutil.which(c)), None)  # fmt: skip
+    print(f"Chromium (the report tests render pages in it; reports do not need it): "
+          f"{chromium or 'not found'}")  # fmt: skip
+    if args.compile:
+        from phuav.app.schema import load_scenario
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sc = load_scenario("wall-push")
+        cold = n < WARM_KERNELS
+        if cold:
+            print("compiling phuav's kernels, once per install and version: about 30 s...")
+        t = _warm_up(sc)
+        print(f"kernels: {'compiled' if cold else 'loaded from the cache'} in {t:.1f} s")
+    return 0
+
+
 def _limits(args) -> int:
     from phuav.control import limits
     from phuav.model.vehicle import Hexarotor
@@ -171,6 +243,11 @@ def _limits(args) -> int:
 
 
 def _run(args) -> int:
+    t_start = time.perf_counter()
+    cold = cache_state()[1] < WARM_KERNELS  # before anything compiles
+    if cold and not args.quiet:
+        print("phuav: compiling phuav's kernels, once per install and version: about 30 s "
+              "on a laptop (see `phuav doctor`)...", file=sys.stderr)  # fmt: skip
     from phuav.app.schema import build, load_scenario
 
     overrides = list(args.set)
@@ -193,6 +270,11 @@ def _run(args) -> int:
     default = Path("out") / (f"{sc.name}-ideal" if sc.ideal else sc.name)
     out = Path(args.out) if args.out else default
     _note_replaced_run(out, args.quiet)
+    if cold:
+        _warm_up(sc)
+        if not args.quiet:
+            print(f"phuav: compiled in {time.perf_counter() - t_start:.1f} s (not counted in "
+                  "the run's wall-clock)", file=sys.stderr)  # fmt: skip
     show = not args.quiet and sys.stderr.isatty()
     t0 = time.perf_counter()
     res = _run_with_progress(sim, sc, H0, T0, show)
