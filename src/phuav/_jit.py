@@ -148,6 +148,14 @@ CACHE_DIR = _source_keyed_cache_dir()
 if CACHE_DIR is not None:
     numba.config.CACHE_DIR = CACHE_DIR
 
+
+def cache_state() -> tuple[str | None, int]:
+    """(the numba cache folder in use, how many compiled kernels it holds)."""
+    d = CACHE_DIR or numba.config.CACHE_DIR or None
+    n = len(list(Path(d).rglob("*.nbi"))) if d and Path(d).is_dir() else 0
+    return d, n
+
+
 #: Options of every core: cached on disk (first import compiles, later ones
 #: load).  Of fast-math only ``contract``: a·b + c may be one fused multiply-add
 #: (one rounding instead of two, ~13 % faster physics); no reassociation, no

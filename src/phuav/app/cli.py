@@ -161,19 +161,15 @@ def _dispatch(args) -> int:
     return _run(args)
 
 
-def cache_state() -> tuple[str | None, int]:
-    """(the numba cache folder phuav uses, how many compiled kernels it holds)."""
-    import numba
+def _cache_state():
+    from phuav._jit import cache_state  # imports numba: only when a command needs it
 
-    from phuav._jit import CACHE_DIR
-
-    d = CACHE_DIR or numba.config.CACHE_DIR or None
-    n = len(list(Path(d).rglob("*.nbi"))) if d and Path(d).is_dir() else 0
-    return d, n
+    return cache_state()
 
 
 #: Kernels in a warm cache after a run of a built-in scenario (fewer: still cold).
 WARM_KERNELS = 20
+COMPILE_NOTICE = "compiling phuav's kernels, once per install and version: about 30 s"
 
 
 def _warm_up(sc) -> float:
@@ -199,7 +195,7 @@ def _doctor(args) -> int:
     from phuav.sim.results import provenance
 
     p = provenance()
-    d, n = cache_state()
+    d, n = _cache_state()
     print(f"phuav {p['phuav_version']}  python {p['python']}  numpy {p['numpy']}  "
           f"numba {p['numba']}")  # fmt: skip
     commit = p["git_commit"]
@@ -221,7 +217,7 @@ def _doctor(args) -> int:
             sc = load_scenario("wall-push")
         cold = n < WARM_KERNELS
         if cold:
-            print("compiling phuav's kernels, once per install and version: about 30 s...")
+            print(f"{COMPILE_NOTICE}...")
         t = _warm_up(sc)
         print(f"kernels: {'compiled' if cold else 'loaded from the cache'} in {t:.1f} s")
     return 0
@@ -244,10 +240,9 @@ def _limits(args) -> int:
 
 def _run(args) -> int:
     t_start = time.perf_counter()
-    cold = cache_state()[1] < WARM_KERNELS  # before anything compiles
+    cold = _cache_state()[1] < WARM_KERNELS  # before anything compiles
     if cold and not args.quiet:
-        print("phuav: compiling phuav's kernels, once per install and version: about 30 s "
-              "on a laptop (see `phuav doctor`)...", file=sys.stderr)  # fmt: skip
+        print(f"phuav: {COMPILE_NOTICE} on a laptop (see `phuav doctor`)...", file=sys.stderr)
     from phuav.app.schema import build, load_scenario
 
     overrides = list(args.set)

@@ -148,6 +148,16 @@ def _pose_to(H, x, off):
 
 
 @inline_core
+def _log_between(A, B, xi):
+    """xi = log(A⁻¹ B)∨ (ω, v): the body twist that carries pose A to pose B."""
+    Ai = local((4, 4))
+    _inv_into(A, Ai)
+    rel = local((4, 4))
+    _mul4_into(Ai, B, rel)
+    _se3_log_into(rel, xi)
+
+
+@inline_core
 def _set_stiffness(c, Kt, Ko):
     """Write K_t, G_t = ½ tr(K_t) I − K_t and G_o (34) into an EB-PBC block ``c``."""
     trt = 0.5 * (Kt[0] + Kt[4] + Kt[8])
@@ -162,12 +172,18 @@ def _set_stiffness(c, Kt, Ko):
 
 
 @inline_core
+def _eb_block(p, Kt, Ko, c):
+    """The EB-PBC parameter block of ``p`` with the stiffnesses Kt, Ko."""
+    for j in range(EB_SIZE):
+        c[j] = p[P_.eb + j]
+    _set_stiffness(c, Kt, Ko)
+
+
+@inline_core
 def _block(p, x, c):
     """The EB-PBC parameter block with the state's virtual stiffnesses and its
     damping injection scaled by β."""
-    for j in range(EB_SIZE):
-        c[j] = p[P_.eb + j]
-    _set_stiffness(c, x[X.Kt : X.Kt + 9], x[X.Ko : X.Ko + 9])
+    _eb_block(p, x[X.Kt : X.Kt + 9], x[X.Ko : X.Ko + 9], c)
     b = x[X.beta]
     for j in range(36):
         c[E_.K_d + j] *= b
@@ -220,9 +236,7 @@ def _move_cost(p, H, mv, s, end):
         end.Kt[j] = (1.0 - s) * mv.Kt0[j] + s * mv.Kt1[j]
         end.Ko[j] = (1.0 - s) * mv.Ko0[j] + s * mv.Ko1[j]
     c = local(EB_SIZE)
-    for j in range(EB_SIZE):
-        c[j] = p[P_.eb + j]
-    _set_stiffness(c, end.Kt, end.Ko)
+    _eb_block(p, end.Kt, end.Ko, c)
     return _ebpbc_potential(c, H, end.HD)
 
 
@@ -298,12 +312,8 @@ def _observe(inp, p, x, H, xn):
         return T
     Hp = local((4, 4))
     _pose_from(x, X.prev, Hp)
-    Hpi = local((4, 4))
-    _inv_into(Hp, Hpi)
-    dH = local((4, 4))
-    _mul4_into(Hpi, H, dH)
     dq = local(6)
-    _se3_log_into(dH, dq)
+    _log_between(Hp, H, dq)
     dt = inp.t - x[X.t_prev]
     _delivered(inp, p, x, xn, dt)
     # the displacement measured now happened `delay` ticks ago, under the wrench
@@ -369,12 +379,8 @@ def _tank_update(inp, p, x, W, xn):
             for b in range(4):
                 target[a, b] = Href[a, b]
         _commanded_stiffness(p, inp.t, Kt1, Ko1)
-    HDi = local((4, 4))
-    _inv_into(HD0, HDi)
-    rel = local((4, 4))
-    _mul4_into(HDi, target, rel)
     xi = local(6)
-    _se3_log_into(rel, xi)
+    _log_between(HD0, target, xi)
     mv = Move(HD0, xi, Kt0, Ko0, Kt1, Ko1)
     end = End(local((4, 4)), local(9), local(9))
     if retreat:

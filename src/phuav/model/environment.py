@@ -306,6 +306,12 @@ def contact_force(env, H, T, r_E, wind, F_B, out):
 
 
 @core
+def _wall_withdrawn(env, t):
+    """The wall of ``env`` exists but is withdrawn at time t (``Wall.until``)."""
+    return env[E.wall] > 0.5 and t >= env[E.until]
+
+
+@core
 def _gap(env, H, r_E):
     """Penetration d = n·(p_w − p_E) of the tip into the wall (> 0 in contact)."""
     p = local(3)

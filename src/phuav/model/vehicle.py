@@ -371,18 +371,15 @@ def _allocate_priority_into(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW, wt):
     """As :func:`_allocate_into`, with the thrusts of :func:`_priority_thrusts`
     (torque weight ``wt``) when M⁺ W is outside the limits (the same λ when it
     is inside)."""
+    _allocate_into(alm, W, lam, lam_u, sat_lo, sat_hi, Wa, dW)
     n = alm.shape[0]
     inside = True
     for k in range(n):
-        s = 0.0
-        for j in range(6):
-            s += alm[k, AL.M_pinv + j] * W[j]
-        lam_u[k] = s
-        lam[k] = min(max(s, alm[k, AL.lo]), alm[k, AL.hi])
-        if lam[k] != s:
+        if lam[k] != lam_u[k]:
             inside = False
-    if not inside:
-        _priority_thrusts(alm, W, lam, wt)
+    if inside:
+        return
+    _priority_thrusts(alm, W, lam, wt)
     for k in range(n):
         sat_lo[k] = 1.0 if lam[k] <= alm[k, AL.lo] else 0.0
         sat_hi[k] = 1.0 if lam[k] >= alm[k, AL.hi] else 0.0

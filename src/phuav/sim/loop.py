@@ -53,6 +53,7 @@ from phuav.model.environment import (
     _gust_advance,
     _sensed_body_wrench,
     _sensor_read_into,
+    _wall_withdrawn,
 )
 from phuav.model.sensing import _measure_into
 from phuav.model.vehicle import AL, _allocate_into, _allocate_priority_into
@@ -260,7 +261,7 @@ def _tick_begin(k, ref, rtw, v, q, fns, gp, nz):
         inp.dW_c[i] = held[HD.dW_c + i]  # the last tick's (zeros before the first)
     for i in range(3):
         held[HD.wind + i] = gp[G.wind_mean + i] + S_[S.gust + i]
-    if q.env[E.wall] > 0.5 and inp.t >= q.env[E.until]:
+    if _wall_withdrawn(q.env, inp.t):
         _withdraw_wall(v, q, Jinv)
     if k == 0:  # the contact at the initial state
         K._contact_at(Body(v.H, v.P, v.wr, v.acc), Plant(veh, q.rot, q.env), Drive(held, held),

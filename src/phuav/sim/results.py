@@ -18,7 +18,7 @@ from phuav._layout import Layout
 from phuav.lie import se3
 from phuav.lie.se3 import _so3_log_into
 from phuav.model.dynamics import _kinetic_into
-from phuav.model.environment import E_SIZE, E, _gap
+from phuav.model.environment import E_SIZE, E, _gap, _wall_withdrawn
 from phuav.model.vehicle import per_vehicle
 from phuav.sim import kernel as K
 
@@ -504,7 +504,7 @@ def _energies_series(t, H, P, acc, E_ref, Hp, veh, env, m_hat, has_ctrl, out):
         for i in range(H.shape[1]):
             c = EnergyInputs(E_ref[k, i], Hp[k, i], m_hat[i], has_ctrl)
             e = env[i]
-            if e[E.wall] > 0.5 and t[k] >= e[E.until]:
+            if _wall_withdrawn(e, t[k]):
                 for j in range(E_SIZE):
                     gone[j] = e[j]
                 gone[E.wall] = 0.0
@@ -565,7 +565,7 @@ def provenance() -> dict:
     import numba
 
     from phuav import __version__
-    from phuav._jit import CACHE_DIR
+    from phuav._jit import cache_state
 
     out = {
         "phuav_version": __version__,
@@ -591,11 +591,8 @@ def provenance() -> dict:
             out["git_dirty"] = bool(status.strip())
         except (OSError, subprocess.SubprocessError):
             pass
-    cache = Path(CACHE_DIR) if CACHE_DIR else None
-    out["numba_cache"] = {
-        "dir": str(cache) if cache else numba.config.CACHE_DIR or None,
-        "compiled_kernels": len(list(cache.rglob("*.nbi"))) if cache and cache.is_dir() else None,
-    }
+    d, n = cache_state()
+    out["numba_cache"] = {"dir": d, "compiled_kernels": n}
     return out
 
 
