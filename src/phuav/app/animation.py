@@ -4,9 +4,11 @@ Each frame draws the vehicle at one logged pose: its body frame Ψ_B (x red,
 y green, z blue), the arms to the rotors with each rotor's disc and a thrust
 line along its axis (length ∝ thrust / max thrust), the end-effector rod to
 the tip, the desired frame Ψ_CS set-point (dashed axes), the trace of the
-centre of mass and of the tip so far, and the wall, if the run had one.
-Uses matplotlib's object API (no display needed); GIFs are written with
-Pillow, MP4s with ffmpeg when it is installed.
+centre of mass and of the tip so far, and the wall, if the run had one, with
+the contact point and the contact force while the tip touches it.  The frame
+reads the time, the playback speed and the normal force.  Uses matplotlib's
+object API (no display needed); GIFs are written with Pillow, MP4s with the
+ffmpeg of the ``video`` extra (imageio-ffmpeg); both from one rendering.
 """
 
 from __future__ import annotations
@@ -15,10 +17,21 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["animate"]
+__all__ = ["animate", "mp4_available"]
 
 _AXIS_COLORS = ("#d62728", "#2ca02c", "#1f77b4")  # x, y, z
 _DISC_POINTS = 24
+
+
+#: Frame size: 6.4 x 5.6 in at 100 dpi, 640 x 560 pixels (a multiple of 16,
+#: as H.264 wants).
+FIGSIZE = (6.4, 5.6)
+
+#: Length of the drawn contact force: metres per newton.
+FORCE_SCALE = 0.04
+
+#: The contact point and force (magenta: no other part of the scene has it).
+CONTACT_COLOR = "#e7298a"
 
 
 def animate(
@@ -30,9 +43,10 @@ def animate(
     speed: float | None = None,
     max_frames: int = 300,
     model=None,
-    dpi: int = 80,
-) -> Path:
-    """Write a 3D animation of one vehicle of a run (GIF, or MP4 with ffmpeg).
+    dpi: int = 100,
+    progress=None,
+):
+    """Write a 3D animation of one vehicle of a run (GIF, MP4, or both in one pass).
 
     Parameters
     ----------
@@ -40,8 +54,10 @@ def animate(
         The run; uses ``series["H"]`` and ``series["HID"]`` (K, N, 4, 4),
         ``series["lam"]`` for the thrust lines and, when present,
         ``result.meta["scenario"]`` for the wall and the vehicle's geometry.
-    path : str or Path
-        Output file, ``.gif`` (Pillow) or ``.mp4`` (needs ffmpeg on PATH).
+    path : str or Path, or a list of them
+        Output file(s): ``.gif`` (Pillow) or ``.mp4`` (H.264, needs the
+        ``video`` extra: ``pip install "phuav[video]"``).  Several paths are
+        written from one rendering of the frames.
     vehicle : int or Multirotor, default 0
         Index of the vehicle of a batch to draw.  A :class:`~phuav.Multirotor`
         is accepted too, as the geometry (``model``) of vehicle 0.
@@ -50,41 +66,43 @@ def animate(
     speed : float, optional
         Playback speed (simulated seconds per second of animation).  Default:
         real time, or faster when real time would need more than
-        ``max_frames`` frames.
+        ``max_frames`` frames; the frame says which ("10.7× real time").
     max_frames : int, default 300
         Upper bound of the number of frames; the log is subsampled evenly.
     model : Multirotor, optional
         Rotor and end-effector geometry.  Default: the scenario's betaX
         (its arm length, cant angle, tip and CoM offset) when the result
         records a scenario, else :meth:`phuav.Hexarotor.betax`.
-    dpi : int, default 80
-        Resolution of the 6 x 5 in frames.
+    dpi : int, default 100
+        Resolution of the :data:`FIGSIZE` frames (640 x 560 pixels at 100).
+    progress : callable(done, total), optional
+        Called after each frame.
 
     Returns
     -------
-    Path
-        The file written.
+    Path, or a list of Paths when ``path`` is a list
+        The file(s) written.
 
     Raises
     ------
     ValueError
         For an unsupported file type, a bad ``fps``/``speed``/``max_frames`` or
         a vehicle index out of range.
-    FileNotFoundError
-        For an ``.mp4`` when ffmpeg is not installed.
+    ModuleNotFoundError
+        For an ``.mp4`` without the ``video`` extra.
     """
-    from matplotlib import animation as mpl_animation
-
     from phuav.model.vehicle import Multirotor
 
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in (".gif", ".mp4"):
-        raise ValueError(f"{path}: can write a .gif or an .mp4 animation, not {suffix or 'this'}")
-    if suffix == ".mp4" and not mpl_animation.writers.is_available("ffmpeg"):
-        raise FileNotFoundError(
-            f"{path}: writing an MP4 needs ffmpeg on PATH, which was not found; "
-            "install ffmpeg or write a .gif instead"
+    many = isinstance(path, (list, tuple))
+    paths = [Path(p) for p in (path if many else [path])]
+    for p in paths:
+        if p.suffix.lower() not in (".gif", ".mp4"):
+            raise ValueError(
+                f"{p}: can write a .gif or an .mp4 animation, not {p.suffix or 'this'}"
+            )
+    if any(p.suffix.lower() == ".mp4" for p in paths) and not mp4_available():
+        raise ModuleNotFoundError(
+            'writing an MP4 needs the video extra: pip install "phuav[video]" (or write a .gif)'
         )
     if isinstance(vehicle, Multirotor):
         model, vehicle = (model or vehicle), 0
@@ -103,18 +121,78 @@ def animate(
     frames, speed = _frames(t[: last + 1], fps, speed, max_frames)
 
     fig, update = _scene(result, i, model, frames, speed)
-    anim = mpl_animation.FuncAnimation(
-        fig, update, frames=len(frames), interval=1000.0 / fps, blit=False, repeat=False
-    )
-    if suffix == ".gif":
-        writer = mpl_animation.PillowWriter(fps=fps)
-    else:
-        writer = mpl_animation.FFMpegWriter(
-            fps=fps, codec="h264", extra_args=["-pix_fmt", "yuv420p"]
-        )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    anim.save(path, writer=writer, dpi=dpi)
-    return path
+    fig.set_dpi(dpi)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    sinks = []
+    for p in paths:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        sinks.append((_Mp4 if p.suffix.lower() == ".mp4" else _Gif)(p, fps, canvas))
+    try:
+        for j in range(len(frames)):
+            update(j)
+            canvas.draw()
+            rgb = np.asarray(canvas.buffer_rgba())[..., :3]
+            for sink in sinks:
+                sink.add(rgb)
+            if progress is not None:
+                progress(j + 1, len(frames))
+    finally:
+        for sink in sinks:
+            sink.close()
+    return paths if many else paths[0]
+
+
+def mp4_available() -> bool:
+    """True when an MP4 can be written (the ``video`` extra: imageio-ffmpeg)."""
+    import importlib.util
+
+    return importlib.util.find_spec("imageio_ffmpeg") is not None
+
+
+class _Gif:
+    """Frames to an animated GIF (Pillow): one palette, that of the first frame
+    (the scene's colours do not change), no dithering, so that the frames
+    compress well."""
+
+    def __init__(self, path, fps, canvas):
+        self.path, self.fps, self.frames = path, fps, []
+
+    def add(self, rgb):
+        from PIL import Image
+
+        im = Image.fromarray(rgb)
+        if not self.frames:
+            self.frames.append(im.quantize(colors=256, dither=Image.Dither.NONE))
+        else:
+            self.frames.append(im.quantize(palette=self.frames[0], dither=Image.Dither.NONE))
+
+    def close(self):
+        if self.frames:
+            first, *rest = self.frames
+            first.save(self.path, save_all=True, append_images=rest,
+                       duration=int(round(1000 / self.fps)), loop=0)  # fmt: skip
+
+
+class _Mp4:
+    """Frames to an H.264 MP4 through imageio-ffmpeg's ffmpeg."""
+
+    def __init__(self, path, fps, canvas):
+        import imageio_ffmpeg
+
+        w, h = canvas.get_width_height()
+        self.gen = imageio_ffmpeg.write_frames(
+            str(path), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
+            macro_block_size=16, quality=7, ffmpeg_log_level="error",
+        )  # fmt: skip
+        self.gen.send(None)
+
+    def add(self, rgb):
+        self.gen.send(np.ascontiguousarray(rgb))
+
+    def close(self):
+        self.gen.close()
 
 
 # ------------------------------------------------------------------ pieces
@@ -217,8 +295,9 @@ def _scene(result, i, model, frames, speed):
     half = 0.5 * float(np.max(hi - lo)) + arm + radius + 0.1
 
     # fixed axes placement: a layout engine would cost ~40 % more time per frame
-    fig = Figure(figsize=(6.0, 5.0))
-    ax = fig.add_axes((0.0, 0.0, 0.96, 0.9), projection="3d")
+    fig = Figure(figsize=FIGSIZE)
+    # room below for the lowest tick label and the x/y axis labels
+    ax = fig.add_axes((0.02, 0.06, 0.92, 0.80), projection="3d")
     ax.set_xlim(center[0] - half, center[0] + half)
     ax.set_ylim(center[1] - half, center[1] + half)
     ax.set_zlim(center[2] - half, center[2] + half)
@@ -248,6 +327,8 @@ def _scene(result, i, model, frames, speed):
     thrusts = [line(color=_ROTOR_COLORS[k % 8], lw=2.2) for k in range(n_rot)]
     rod = line(color="0.15", lw=2.5)
     tip_dot = line(color="#ff7f0e", marker="o", ms=5, ls="none")
+    contact_dot = line(color=CONTACT_COLOR, marker="X", ms=9, mew=1, ls="none")
+    force = line(color=CONTACT_COLOR, lw=2.5)
     body = [line(color=c, lw=2.0) for c in _AXIS_COLORS]
     desired = [line(color=c, lw=1.3, ls="--") for c in _AXIS_COLORS]
     clock = fig.text(0.5, 0.915, "", ha="center", fontsize=9, family="monospace")
@@ -261,6 +342,9 @@ def _scene(result, i, model, frames, speed):
     ]
     if wall is not None:
         handles.append(Line2D([], [], color="0.6", lw=6, alpha=0.4, label="wall"))
+        per10 = f"{FORCE_SCALE * 10:g} m per 10 N"
+        handles.append(Line2D([], [], color=CONTACT_COLOR, lw=2.5, marker="X", ms=7,
+                              label=f"contact point, force ({per10})"))  # fmt: skip
     fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, 0.9), fontsize=7)
 
     def put(artist, pts):
@@ -287,13 +371,21 @@ def _scene(result, i, model, frames, speed):
         tip_w = p + R @ r_tip
         put(rod, [p, tip_w])
         put(tip_dot, [tip_w])
+        if wall is not None and f_n is not None and f_n[k] > 0.0:
+            w0, nrm = wall  # the contact point: the tip on the wall's plane
+            c = tip_w - np.dot(tip_w - w0, nrm) * nrm
+            put(contact_dot, [c])
+            put(force, [c, c + FORCE_SCALE * f_n[k] * nrm])
+        else:
+            put(contact_dot, np.empty((0, 3)))
+            put(force, np.empty((0, 3)))
         axes_of(H[k], axis_len, body)
         axes_of(HID[k], 0.8 * axis_len, desired)
         put(trace_com, com[: j + 1])
         put(trace_tip, tip[: j + 1])
         text = f"t = {t[k]:7.2f} s"
         if abs(speed - 1.0) > 1e-3:
-            text += f"  ({speed:.3g}× real time)"
+            text += f"  (played at {speed:.3g}× real time)"
         if wall is not None and f_n is not None:
             text += f"  F_n = {f_n[k]:5.2f} N"
         clock.set_text(text)

@@ -38,4 +38,7 @@ def simulate(sc, *, progress=None, quiet_warnings: bool = False):
     res = sim.run(sc.duration, H0=H0, T0=T0, progress=progress)
     res.meta["scenario"] = sc.model_dump(mode="json")
     res.meta["scenario_name"] = sc.name
+    from phuav.app.paper import record
+
+    record(res, sc)
     return res

@@ -48,7 +48,11 @@ def _parser(sweep: bool = True) -> argparse.ArgumentParser:
     )
     r.add_argument("--seed", type=int, default=None, help="override the seed")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
-    r.add_argument("--animate", action="store_true", help="also write a 3D animation (GIF)")
+    r.add_argument(
+        "--animate",
+        action="store_true",
+        help="also write a 3D animation: animation.gif, and animation.mp4 with the video extra",
+    )
     r.add_argument("--parquet", action="store_true", help="also write log.parquet")
     r.add_argument("--mat", action="store_true", help="also write a MATLAB log.mat")
 
@@ -277,20 +281,43 @@ def _run(args) -> int:
     res.meta["scenario_name"] = sc.name
     res.meta["scenario"] = sc.model_dump(mode="json")  # as phuav.run does: figures read it
     res.meta["warnings"] = said
+    if sc.paper.notes or sc.paper.compare:
+        from phuav.app.paper import record
+
+        record(res, sc)
     res.save(out, parquet=args.parquet, mat=args.mat)
     if not args.no_plots:
         from phuav.app.plotting import save_figures
 
         save_figures(res, out, kind=sc.name)
-    if args.animate:
-        from phuav.app.animation import animate
-
-        if not args.quiet:
-            print(f"phuav: rendering {out / 'animation.gif'} (up to 300 frames, "
-                  "about 20 s)...", file=sys.stderr)  # fmt: skip
-        animate(res, out / "animation.gif")
-    _print_summary(res, sc, out, wall, plots=not args.no_plots, animated=args.animate)
+    animated = _animate(res, out, args.quiet) if args.animate else []
+    _print_summary(res, sc, out, wall, plots=not args.no_plots, animated=animated)
     return 0 if res.ok else 3
+
+
+def _animate(res, out: Path, quiet: bool) -> list[str]:
+    """animation.gif, and animation.mp4 with the video extra, from one rendering,
+    with a progress bar; returns the names written."""
+    from phuav.app.animation import animate, mp4_available
+
+    paths = [out / "animation.gif"] + ([out / "animation.mp4"] if mp4_available() else [])
+    if not quiet:
+        names = " and ".join(str(p) for p in paths)
+        print(f"phuav: rendering {names} (up to 300 frames, about 20 s)...", file=sys.stderr)
+        if not mp4_available():
+            print('phuav: note: no MP4 without the video extra (pip install "phuav[video]")',
+                  file=sys.stderr)  # fmt: skip
+    if quiet or not sys.stderr.isatty():
+        animate(res, paths)
+    else:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+        with Progress(TextColumn("[bold]rendering"), BarColumn(),
+                      TextColumn("{task.completed:.0f}/{task.total:.0f} frames"),
+                      TimeRemainingColumn(), transient=True) as prog:  # fmt: skip
+            task = prog.add_task("frames", total=1)  # the frame count comes with frame 1
+            animate(res, paths, progress=lambda j, n: prog.update(task, completed=j, total=n))
+    return [p.name for p in paths]
 
 
 def _note_replaced_run(out: Path, quiet: bool) -> None:
@@ -333,7 +360,7 @@ def _run_with_progress(sim, sc, H0, T0, show):
         return sim.run(sc.duration, H0=H0, T0=T0, progress=tick)
 
 
-def _print_summary(res, sc, out, wall, plots=True, animated=False):
+def _print_summary(res, sc, out, wall, plots=True, animated=()):
     from rich.console import Console
     from rich.table import Table
 
@@ -369,10 +396,8 @@ def _print_summary(res, sc, out, wall, plots=True, animated=False):
     tab.add_row("wall-clock", f"{wall:.2f} s")
     con.print(tab)
     n = res.meta.get("n_rotors", 6)
-    tilted = sc.name == "tilted-hover" or "tilted" in sc.name
-    # the log as a table only when a paragraph below needs it (pandas is slow to import)
-    df = res.to_pandas() if sc.environment.wall is not None or tilted else None
     if sc.environment.wall is not None:
+        df = res.to_pandas()  # pandas only when needed: it is slow to import
         fmax = df["force_normal"].max()
         i = int(df["force_normal"].to_numpy().argmax())
         low = [k + 1 for k in range(n) if df[f"sat_low_{k + 1}"].iloc[max(i - 50, 0) :].any()]
@@ -380,20 +405,6 @@ def _print_summary(res, sc, out, wall, plots=True, animated=False):
             f"max normal force {fmax:.2f} N (measured {df['force_measured'].max():.2f} N); "
             f"rotors at the lower limit: {low or 'none'}"
         )
-    if tilted:
-        import numpy as np
-
-        dt = np.diff(df["t"].to_numpy(), append=df["t"].iloc[-1])
-        for k in range(n):
-            off = float(((df[f"pwm_{k + 1}"] <= 0.0) * dt).sum())
-            if off > 0:
-                con.print(f"rotor {k + 1} commanded to zero PWM for {off:.1f} s")
-        m = df["t"] >= 130.0
-        if m.any():
-            drift = np.hypot(df["x_cs"] - df["x_d"], df["y_cs"] - df["y_d"])[m].max()
-            con.print(
-                f"roll for t >= 130 s: mean {df['roll'][m].mean():.2f} deg, max drift {drift:.3f} m"
-            )
     w = sc.environment.wall
     if w is not None and w.until is not None and res.t[-1] >= w.until:
         from phuav.sim.results import contact_loss_metrics
@@ -410,9 +421,17 @@ def _print_summary(res, sc, out, wall, plots=True, animated=False):
             f"{c['peak_kinetic_energy_after_J']:.2f} J, tip overshoot past the lost wall "
             f"{c['overshoot_past_wall_m']:.3f} m"
         )
+    paper = res.meta.get("paper", {})
+    if paper.get("compare"):
+        ptab = Table(title="paper vs simulation", title_justify="left", show_lines=False)
+        for col in ("quantity", "paper", "simulation"):
+            ptab.add_column(col, overflow="fold")
+        for row in paper["compare"]:
+            ptab.add_row(row["quantity"], row["paper"], row["simulation"])
+        con.print(ptab)
     if sc.paper.notes:
         con.print(f"paper: {sc.paper.notes}")
-    extra = [x for x, on in (("figures", plots), ("animation.gif", animated)) if on]
+    extra = (["figures"] if plots else []) + list(animated)
     con.print(f"wrote {out}/log.csv, metadata.json" + (f" and {', '.join(extra)}" if extra else ""))
     if not res.ok:
         con.print(

@@ -73,6 +73,8 @@ th, td { text-align: left; vertical-align: top; padding: 5px 10px;
   border-bottom: 1px solid var(--line); }
 th { font-weight: 600; white-space: nowrap; width: 32%; }
 td.num { font-variant-numeric: tabular-nums; }
+table.paper th { white-space: normal; width: auto; }
+table.paper tr:first-child th { color: var(--muted); }
 code, pre { font: 0.9em/1.45 ui-monospace, SFMono-Regular, Menlo, Consolas, monospace; }
 pre { background: var(--code); padding: 12px 14px; border-radius: 6px; overflow-x: auto; }
 figure { margin: 20px 0; } figure img { max-width: 100%; height: auto;
@@ -181,12 +183,15 @@ def _page(d, meta, columns, n_rows, t_span, images) -> str:
         "<body>",
         f"<h1>{e(name)}</h1>",
         f'<p class="sub">{e(description)}</p>' if description else "",
-        '<nav><a href="#summary">Summary</a><a href="#figures">Figures</a>'
+        '<nav><a href="#summary">Summary</a>'
+        + ('<a href="#paper">Paper</a>' if meta.get("paper") else "")
+        + '<a href="#figures">Figures</a>'
         '<a href="#scenario">Scenario</a><a href="#columns">Log columns</a></nav>',
         '<h2 id="summary">Why the run ended</h2>',
         f'<p><span class="status {"ok" if ok else "bad"}">{e(reason)}</span></p>',
         "<h2>Summary</h2>",
         _table(_summary_rows(summary)) if summary else "<p>No summary in metadata.json.</p>",
+        _paper_block(meta.get("paper")),
         _warnings_block(meta.get("warnings")),
         "<h2>Run</h2>",
         _table(_run_rows(meta, d, n_rows, t_span, version, __version__)),
@@ -216,6 +221,26 @@ def _page(d, meta, columns, n_rows, t_span, images) -> str:
         "",
     ]
     return "\n".join(p for p in parts if p)
+
+
+def _paper_block(p) -> str:
+    """What the paper reports beside the run's values (metadata.json ``paper``,
+    from the scenario's ``[[paper.compare]]``: :mod:`phuav.app.paper`)."""
+    if not p:
+        return ""
+    e = html.escape
+    rows = "".join(
+        f"<tr><th>{e(r['quantity'])}</th><td>{e(r['paper'])}</td><td>{e(r['simulation'])}</td></tr>"
+        for r in p.get("compare") or []
+    )
+    table = (
+        '<table class="paper"><tr><th>quantity</th><th>paper</th><th>this run</th></tr>'
+        f"{rows}</table>"
+        if rows
+        else ""
+    )
+    notes = f"<p>{e(p['notes'])}</p>" if p.get("notes") else ""
+    return f'<h2 id="paper">Paper versus simulation</h2>{table}{notes}'
 
 
 def _warnings_block(warnings) -> str:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 import tomllib
 import types
 import typing
@@ -19,7 +20,14 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from phuav.model.betax import BETAX
 from phuav.model.checks import matrix, require_positive_definite
@@ -202,10 +210,35 @@ class TimingCfg(_Model):
     control_rate: float = Field(100.0, gt=0, description="Hz")
 
 
+class CompareCfg(_Model):
+    """One row of the paper-versus-simulation table (:mod:`phuav.app.paper`)."""
+
+    quantity: str = Field(description="what is compared, in words")
+    paper: str = Field(description="the paper's value, as the paper states it")
+    metric: str = Field(description="the run's value: a metric of phuav.app.paper.METRICS")
+    after: float | None = Field(None, ge=0, description="s, only the log from this time on")
+    rotor: int | None = Field(None, ge=1, description="rotor number, for 'rotor_off'")
+
+    @model_validator(mode="after")
+    def _known(self):
+        from phuav.app.paper import METRICS
+
+        if self.metric not in METRICS:
+            raise ValueError(
+                f"paper.compare: metric {self.metric!r} is not one of {sorted(METRICS)}"
+            )
+        if self.metric == "rotor_off" and self.rotor is None:
+            raise ValueError("paper.compare: metric 'rotor_off' needs rotor = N (1-based)")
+        return self
+
+
 class PaperCfg(_Model):
     """What the paper reports for this experiment, for the run's printout."""
 
     notes: str = Field("", description="what the paper reports, printed after the run")
+    compare: list[CompareCfg] = Field(
+        default_factory=list, description="rows of the paper-versus-simulation table"
+    )
 
 
 class Scenario(_Model):
@@ -258,6 +291,34 @@ def _submodel(ann, *, in_lists: bool = True):
     return None
 
 
+#: The first word of a field's description when it is a unit (``"kg"``,
+#: ``"N/m: diagonal ..."``, ``"m, arm length"``): :func:`field_unit`.
+_UNIT_WORDS = {"kg", "m", "s", "Hz", "N", "J", "deg", "rad", "rad/s", "m/s", "N/m", "N/(rad/s)^2"}
+
+
+def field_unit(dotted: str) -> str:
+    """The unit of a scenario field (``"vehicle.mass"`` → ``"kg"``), or ``""``.
+
+    Read from the field's description, whose first words are its unit by this
+    module's convention; ``""`` for a field without a unit or not found."""
+    m: type[BaseModel] | None = Scenario
+    f = None
+    for key in dotted.split("."):
+        f = m.model_fields.get(key) if m is not None else None
+        if f is None:
+            return ""
+        m = _submodel(f.annotation)
+    words = (f.description or "").split(",")[0].split(":")[0].split()
+    if not words or words[0] not in _UNIT_WORDS:
+        return ""
+    unit = [words[0]]
+    for w in words[1:]:  # "kg m^2", "N m/rad"; not "m/s per axis"
+        if not re.fullmatch(r"[A-Za-z]*[/^][A-Za-z0-9/^()]*", w):
+            break
+        unit.append(w)
+    return " ".join(unit)
+
+
 def _explain(err: ValidationError, source: str) -> ScenarioError:
     lines = []
     for e in err.errors():
@@ -302,7 +363,13 @@ def scenario_source(name_or_path: str | Path) -> tuple[str, Path | None]:
     """
     src = str(name_or_path)
     p = Path(src)
+    # a folder named like a built-in (out/wall-push, or a run's folder in the
+    # working directory) must not hide the built-in
+    if p.is_dir() and src in builtin_names():
+        return builtin_text(src), None
     if src.endswith(".toml") or p.exists():
+        if p.is_dir():
+            raise ScenarioError(f"{src} is a folder, not a scenario file (a .toml file)")
         if not p.is_file():
             raise ScenarioError(f"scenario file not found: {src}")
         return p.read_text(), p
@@ -418,6 +485,27 @@ def _stiffness_keyframes(sc: Scenario, ctrl):
     return rows
 
 
+def build_vehicle(sc: Scenario, com_offset=None):
+    """The scenario's vehicle (a betaX :class:`~phuav.model.vehicle.Hexarotor`);
+    ``com_offset`` overrides the scenario's (the flight stack's nominal model)."""
+    from phuav.model.vehicle import Hexarotor
+
+    v = sc.vehicle
+    return Hexarotor.betax(
+        mass=v.mass,
+        J=_matrix(v.J, 3, "vehicle.J", "kg m^2"),
+        L=v.L,
+        alpha_deg=v.alpha_deg,
+        drag_ratio=v.drag_ratio,
+        k_f=v.k_f,
+        omega_max=v.omega_max,
+        thrust_min=v.thrust_min,
+        tau_m=v.tau_m,
+        ee_control_point=v.ee_control_point,
+        com_offset=v.com_offset if com_offset is None else com_offset,
+    )
+
+
 def build(sc: Scenario):
     """Turn a scenario into (Simulator, H0, T0) ready to run."""
     from phuav.control.ebpbc import EBPBC
@@ -425,30 +513,12 @@ def build(sc: Scenario):
     from phuav.model.environment import Environment, ForceSensor, Wall, Wind
     from phuav.model.reference import Schedule
     from phuav.model.sensing import Sensing, Timing
-    from phuav.model.vehicle import Hexarotor
     from phuav.sim.simulator import Simulator
 
     v = sc.vehicle
-    J = _matrix(v.J, 3, "vehicle.J", "kg m^2")
-
-    def betax(com_offset):
-        return Hexarotor.betax(
-            mass=v.mass,
-            J=J,
-            L=v.L,
-            alpha_deg=v.alpha_deg,
-            drag_ratio=v.drag_ratio,
-            k_f=v.k_f,
-            omega_max=v.omega_max,
-            thrust_min=v.thrust_min,
-            tau_m=v.tau_m,
-            ee_control_point=v.ee_control_point,
-            com_offset=com_offset,
-        )
-
-    veh = betax(v.com_offset)
+    veh = build_vehicle(sc)
     # the flight stack's allocation keeps assuming the CoM at the geometric centre
-    nominal = betax((0.0, 0.0, 0.0)) if any(v.com_offset) else None
+    nominal = build_vehicle(sc, (0.0, 0.0, 0.0)) if any(v.com_offset) else None
     c = sc.controller
     H_B_CS = veh.H_B_CS_tip if c.center_of_stiffness == "tip" else np.eye(4)
     ctrl = EBPBC(

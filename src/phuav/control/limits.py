@@ -748,15 +748,13 @@ def plot_limits(alphas_deg=None, idle_thrusts=None, *, table=None, **overrides):
         ax_p.plot(a, table["max_push"][:, j], label=label)
     alpha = BETAX["alpha_deg"]  # the paper's α*
     for ax, ref, unit in ((ax_r, PAPER_MAX_ROLL_DEG, "°"), (ax_p, PAPER_MAX_PUSH, " N")):
-        ax.axvline(alpha, color="0.4", ls="--", lw=1.0)
-        ax.axhline(ref, color="0.4", ls=":", lw=1.0)
-        ax.plot(
-            [alpha], [ref], marker="*", ms=12, color="k", ls="none", label=f"paper: {ref:g}{unit}"
-        )
-        ax.set_xlabel("cant angle α* (deg)")
+        ax.axvline(alpha, color="0.4", ls="--", lw=1.0, label=f"paper's α* = {alpha:g}°")
+        ax.axhline(ref, color="0.4", ls=":", lw=1.0, label=f"paper's limit {ref:g}{unit}")
+        ax.plot([alpha], [ref], marker="*", ms=12, color="k", ls="none", label="paper's vehicle")
+        ax.set_xlabel("Cant angle α* [deg]")
         ax.grid(True, alpha=0.3)
-    ax_r.set_ylabel("max static hover roll (deg)")
-    ax_p.set_ylabel("max push along body +x (N)")
+    ax_r.set_ylabel("Max static hover roll [deg]")
+    ax_p.set_ylabel("Max push along body +x [N]")
     ax_r.set_title("Max static hover roll")
     ax_p.set_title("Max wall push at level hover")
     ax_r.legend(fontsize=8)

@@ -263,7 +263,8 @@ def run_sweep(
     df = _ordered(df, inputs)
     _atomic_parquet(df, out / "results.parquet")
     if plot:
-        plot_summary(df, inputs, out / "summary.png", title=f"{base.name}: {n} runs")
+        scaled = [d.key for d in dists if d.kind == "scale"]
+        plot_summary(df, inputs, out / "summary.png", title=f"{base.name}: {n} runs", scaled=scaled)
     df.attrs.update(
         executed=executed,
         wall_time_s=wall,

@@ -16,12 +16,48 @@ def _outcome_to_plot(df) -> str:
     return "final_position_error_m"
 
 
-def plot_summary(df, inputs: list[str], path=None, *, outcome: str | None = None, title=""):
+#: A summary column's unit, from the suffix of its name (results.RunStats).
+_SUFFIX_UNITS = {"_N": "N", "_m": "m", "_s": "s", "_deg": "deg", "_J": "J", "_m_s": "m/s"}
+
+
+def axis_label(name: str, scaled: bool = False) -> str:
+    """A readable axis label with its unit: ``"max_force_normal_N"`` → ``"max force
+    normal [N]"``, ``"vehicle.mass"`` → ``"vehicle.mass [kg]"``; a ``scale:``
+    input (``scaled``), whose column is the factor: ``"vehicle.mass [× scenario's]"``."""
+    if scaled:
+        return f"{name} [× scenario's]"
+    if "." in name:
+        from phuav.app.schema import field_unit
+
+        # a varied input: keep its dotted name (what --vary takes), add the unit
+        base = name.split("[")[0]
+        unit = field_unit(base)
+        return f"{name} [{unit}]" if unit else name
+    for suffix in sorted(_SUFFIX_UNITS, key=len, reverse=True):
+        if name.endswith(suffix):
+            return f"{name[: -len(suffix)].replace('_', ' ')} [{_SUFFIX_UNITS[suffix]}]"
+    return name.replace("_", " ")
+
+
+def _few_ticks(ax):
+    """At most five labelled ticks per linear axis, so that labels never overlap."""
+    from matplotlib.ticker import MaxNLocator
+
+    for axis, scale in ((ax.xaxis, ax.get_xscale()), (ax.yaxis, ax.get_yscale())):
+        if scale == "linear":
+            axis.set_major_locator(MaxNLocator(nbins=5))
+    ax.tick_params(labelsize=8)
+
+
+def plot_summary(
+    df, inputs: list[str], path=None, *, outcome: str | None = None, title="", scaled=()
+):
     """Histogram of an outcome and its scatter against every varied input.
 
     Converged runs are blue, the others red.  ``outcome`` defaults to the
     largest contact force when there was contact, else the final position
-    error (log scale when it spans more than a factor 100).  Returns the
+    error (log scale when it spans more than a factor 100).  ``scaled``: the
+    inputs drawn as factors (``--vary FIELD=scale:...``).  Returns the
     :class:`matplotlib.figure.Figure` (saved to ``path`` when given).
     """
     from matplotlib.figure import Figure
@@ -55,8 +91,9 @@ def plot_summary(df, inputs: list[str], path=None, *, outcome: str | None = None
             color=[c for _, c, _ in groups],
             label=[f"{lab} ({int(m.sum())})" for m, _, lab in groups],
         )
-    ax.set_xlabel(outcome)
+    ax.set_xlabel(axis_label(outcome))
     ax.set_ylabel("runs")
+    _few_ticks(ax)
     lost = int((~fin).sum())
     ax.set_title(f"{title}" + (f" ({lost} not finite, not shown)" if lost else ""), fontsize=9)
     if fin.any():
@@ -69,10 +106,11 @@ def plot_summary(df, inputs: list[str], path=None, *, outcome: str | None = None
             sel = m & fin
             if sel.any():
                 ax.scatter(x[sel], y[sel], s=14, color=c, alpha=0.8, label=lab)
-        ax.set_xlabel(name)
-        ax.set_ylabel(outcome)
+        ax.set_xlabel(axis_label(name, name in scaled))
+        ax.set_ylabel(axis_label(outcome))
         if log:
             ax.set_yscale("log")
+        _few_ticks(ax)
     for ax in axes[k:]:
         ax.set_visible(False)
     if path is not None:

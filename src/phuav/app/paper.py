@@ -1,0 +1,146 @@
+"""Paper versus simulation: what the paper reports beside what the run gives.
+
+A scenario's ``[[paper.compare]]`` entries name a quantity, the paper's value
+as the paper states it (text: "≈ 10 N", "about 40 s") and a *metric* of this
+module that computes the run's value of the same quantity.  :func:`compare`
+evaluates them; the CLI prints the table, ``metadata.json`` keeps it under
+``paper`` and ``phuav report`` shows it.  The metrics read the log (the
+columns of ``log.csv``) and, for the static limits, the scenario's vehicle
+(:mod:`phuav.control.limits`); each says in words what it measured, so that a
+row is never a bare number.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["METRICS", "compare", "record"]
+
+
+def _after(df, c):
+    """Rows of the log from ``c.after`` s on (all rows when it is not given)."""
+    return df if c.after is None else df[df["t"] >= c.after]
+
+
+def _idle_time(df, k):
+    """Total and longest contiguous time (s) that rotor k's command sits at
+    zero PWM (its idle thrust, the lower limit), from the rows given."""
+    t = df["t"].to_numpy()
+    if len(t) < 2:
+        return 0.0, 0.0
+    dt = float(np.median(np.diff(t)))
+    off = df[f"pwm_{k}"].to_numpy() <= 0.0
+    total = float(off.sum()) * dt
+    longest = run = 0
+    for o in off:
+        run = run + 1 if o else 0
+        longest = max(longest, run)
+    return total, longest * dt
+
+
+def _plateau_force(df, res, sc, c):
+    d = _after(df, c)
+    return (
+        f"{d['force_normal'].mean():.2f} N mean from t = {d['t'].iloc[0]:.0f} s "
+        f"(peak {df['force_normal'].max():.2f} N, sensor peak {df['force_measured'].max():.2f} N)"
+    )
+
+
+def _rotors_at_idle(df, res, sc, c):
+    d = _after(df, c)
+    n = res.meta.get("n_rotors", 6)
+    rows = [(k, *_idle_time(d, k)) for k in range(1, n + 1)]
+    rows = [r for r in rows if r[1] > 0.0]
+    span = float(d["t"].iloc[-1] - d["t"].iloc[0]) if len(d) else 0.0
+    if not rows:
+        return f"none in {span:.0f} s"
+    rows.sort(key=lambda r: -r[1])
+    return "; ".join(f"rotor {k} for {tot:.1f} s" for k, tot, _ in rows) + f" (of {span:.0f} s)"
+
+
+def _rotor_off(df, res, sc, c):
+    tot, longest = _idle_time(_after(df, c), c.rotor)
+    return f"rotor {c.rotor}: {tot:.1f} s in all, longest stretch {longest:.1f} s"
+
+
+def _mean_roll(df, res, sc, c):
+    d = _after(df, c)
+    drift = np.hypot(d["x_cs"] - d["x_d"], d["y_cs"] - d["y_d"]).max()
+    return f"{d['roll'].mean():.2f}° mean (largest horizontal drift {drift:.3f} m)"
+
+
+def _static_push(df, res, sc, c):
+    from phuav.app.schema import build_vehicle
+    from phuav.control.limits import max_push_force
+
+    lim = max_push_force(build_vehicle(sc))
+    rotors = ", ".join(str(r) for r, _ in lim.binding)
+    return f"{lim.value:.2f} N (static analysis), rotors {rotors} at idle"
+
+
+def _static_roll(df, res, sc, c):
+    from phuav.app.schema import build_vehicle
+    from phuav.control.limits import max_hover_roll
+
+    lim = max_hover_roll(build_vehicle(sc))
+    rotors = ", ".join(str(r) for r, _ in lim.binding)
+    return f"{np.degrees(lim.value):.1f}° (static analysis), rotors {rotors} at idle"
+
+
+def _hcl_rise(df, res, sc, c):
+    if "energy" not in df:
+        return "not available (the controller declares no energy)"
+    h = df["energy"].to_numpy()
+    rise = float(np.max(h - np.minimum.accumulate(h)))
+    kind = "ideal" if sc.ideal else "realistic: noise, latency, motor lag and clipping"
+    return f"largest rise {rise:.2e} J of {h[0]:.2f} J ({kind})"
+
+
+def _convergence(df, res, sc, c):
+    s = res.summary()
+    return (
+        f"at t = {res.t[-1]:g} s: position error {s['final_position_error_m'] * 1e3:.3g} mm, "
+        f"attitude error {s['final_attitude_error_deg']:.3g}°"
+    )
+
+
+def _stable(df, res, sc, c):
+    return ("yes: " if res.ok else "NO: ") + res.reason()
+
+
+#: metric name → function(log, result, scenario, entry) → the run's value, in words.
+METRICS = {
+    "plateau_force": _plateau_force,
+    "rotors_at_idle": _rotors_at_idle,
+    "rotor_off": _rotor_off,
+    "mean_roll": _mean_roll,
+    "static_push_limit": _static_push,
+    "static_roll_limit": _static_roll,
+    "hcl_rise": _hcl_rise,
+    "convergence": _convergence,
+    "stable": _stable,
+}
+
+
+def compare(result, sc) -> list[dict]:
+    """The rows ``{quantity, paper, simulation}`` of the scenario's
+    ``[[paper.compare]]`` entries for this run (vehicle 0); [] without any."""
+    if not sc.paper.compare:
+        return []
+    df = result.to_pandas(0)
+    t_end = float(df["t"].iloc[-1])
+    rows = []
+    for c in sc.paper.compare:
+        if c.after is not None and t_end < c.after:  # --duration cut the run short
+            sim = f"not reached: the log ends at t = {t_end:g} s, before {c.after:g} s"
+        else:
+            sim = METRICS[c.metric](df, result, sc, c)
+        rows.append({"quantity": c.quantity, "paper": c.paper, "simulation": sim})
+    return rows
+
+
+def record(result, sc) -> None:
+    """Keep the scenario's paper notes and table in ``result.meta["paper"]``
+    (so ``metadata.json`` and the report carry them)."""
+    if sc.paper.notes or sc.paper.compare:
+        result.meta["paper"] = {"notes": sc.paper.notes, "compare": compare(result, sc)}
