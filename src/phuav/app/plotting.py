@@ -415,7 +415,7 @@ def plot_tank(result, vehicle: int = 0):
             c = _ROTOR_COLORS[j]
             a3.plot(df["t"], df[f"{axis}_d"], lw=1.0, color=c, ls="--", label=f"{axis} commanded")
             a3.plot(df["t"], df[col], lw=1.3, color=c, label=f"{axis} virtual (tank-limited)")
-    a3.set_ylabel("Set-point of Ψ_CS [m]")
+    a3.set_ylabel(f"{_cs_name(result)} set-point [m]")
     a3.legend(fontsize=8, loc="upper left")
     a3.grid(alpha=0.3)
     a3.set_xlabel("Time [s]")
