@@ -19,7 +19,7 @@ import phuav
 ROOT = Path(phuav.__file__).parent
 #: The layers, from low to high; a private module at the package's top (``phuav._jit``,
 #: ``phuav._layout``...) and the package itself belong to the lowest, "_jit".
-LAYERS = ("_jit", "lie", "model", "control", "sim", "app")
+LAYERS = ("_jit", "lie", "model", "control", "sim", "bridges", "app")
 
 #: Upward imports inside functions, (importing module, imported module): reason.
 FUNCTION_LEVEL_ALLOWED = {

@@ -24,6 +24,7 @@ TYPE_CHECKING = False  # typing.TYPE_CHECKING, without importing typing
 # command needs them.
 _LAZY = {
     "se3": ".lie.se3",
+    "px4": ".bridges.px4",
     "scenario": ".app.api",
     "simulate": ".app.api",
     "EBPBC": ".control.ebpbc",
@@ -53,6 +54,7 @@ _LAZY = {
 if TYPE_CHECKING:  # pragma: no cover
     from phuav.app.api import scenario, simulate
     from phuav.app.schema import Scenario, ScenarioError
+    from phuav.bridges import px4
     from phuav.control.ebpbc import EBPBC, AssumptionWarning, costiffness, principal_axes, stiffness
     from phuav.lie import se3
     from phuav.model.environment import Environment, ForceSensor, Wall, Wind
@@ -64,8 +66,10 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 #: Subpackages reachable as attributes (``phuav.model``), imported on first access;
-#: ``phuav.se3`` is :mod:`phuav.lie.se3`.
-_SUBMODULES = {"lie", "model", "control", "sim", "app"}
+#: ``phuav.se3`` is :mod:`phuav.lie.se3`, ``phuav.px4`` :mod:`phuav.bridges.px4`.
+_SUBMODULES = {"lie", "model", "control", "sim", "bridges", "app"}
+#: Modules reachable under a short name: ``phuav.se3``, ``phuav.px4``.
+_MODULE_ALIASES = {"se3", "px4"}
 
 
 def __getattr__(name: str):
@@ -74,7 +78,7 @@ def __getattr__(name: str):
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     import importlib
 
-    if mod is None or name == "se3":
+    if mod is None or name in _MODULE_ALIASES:
         value = importlib.import_module(mod or f".{name}", __name__)
         globals()[name] = value
         return value
@@ -91,6 +95,7 @@ def __dir__():
 __all__ = [
     "__version__",
     "se3",
+    "px4",
     "scenario",
     "simulate",
     "EBPBC",

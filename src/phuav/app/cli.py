@@ -79,6 +79,24 @@ def _parser(sweep: bool = True) -> argparse.ArgumentParser:
     li.add_argument("--out", default=None, help="folder for the trade-off plot")
     li.add_argument("--idle", type=float, default=None, help="idle thrust (N)")
     li.add_argument("--alpha", type=float, default=BETAX["alpha_deg"], help="cant angle α* (deg)")
+
+    px = sub.add_parser("px4", help="PX4: an airframe file for a phuav vehicle")
+    pxs = px.add_subparsers(dest="px4_cmd", required=True, metavar="{airframe}")
+    af = pxs.add_parser("airframe", help="PX4 control-allocation parameters, to stdout")
+    af.add_argument(
+        "--vehicle",
+        default="wall-push",
+        metavar="SCENARIO",
+        help="the [vehicle] of a built-in scenario or a .toml file (default wall-push)",
+    )
+    af.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a vehicle field, e.g. --set vehicle.alpha_deg=40",
+    )
+    af.add_argument("--name", default=None, help="the airframe's @name (default: the scenario's)")
     return p
 
 
@@ -153,6 +171,15 @@ def _dispatch(args) -> int:
         return 0
     if args.cmd == "limits":
         return _limits(args)
+    if args.cmd == "px4":
+        from phuav.app.schema import build_vehicle, load_scenario
+        from phuav.bridges.px4 import airframe_text
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the controller's warnings: not about the airframe
+            sc = load_scenario(args.vehicle, args.set)
+        print(airframe_text(build_vehicle(sc), name=args.name or sc.name), end="")
+        return 0
     if args.cmd == "report":
         from phuav.app.report import write_report
 
