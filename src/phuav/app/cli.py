@@ -53,6 +53,9 @@ def _parser(sweep: bool = True) -> argparse.ArgumentParser:
         action="store_true",
         help="also write a 3D animation: animation.gif, and animation.mp4 with the video extra",
     )
+    r.add_argument(
+        "--mcap", action="store_true", help="also write DIR/bag, a ROS 2 bag (MCAP; the ros extra)"
+    )
     r.add_argument("--parquet", action="store_true", help="also write log.parquet")
     r.add_argument("--mat", action="store_true", help="also write a MATLAB log.mat")
 
@@ -79,6 +82,12 @@ def _parser(sweep: bool = True) -> argparse.ArgumentParser:
     li.add_argument("--out", default=None, help="folder for the trade-off plot")
     li.add_argument("--idle", type=float, default=None, help="idle thrust (N)")
     li.add_argument("--alpha", type=float, default=BETAX["alpha_deg"], help="cant angle α* (deg)")
+
+    ex = sub.add_parser("export", help="a run's folder as a ROS 2 bag (MCAP), for Foxglove")
+    ex.add_argument("dir", help="the run's folder (log.csv, metadata.json)")
+    ex.add_argument("--format", choices=["mcap"], default="mcap", help="rosbag2 in MCAP storage")
+    ex.add_argument("--out", default=None, help="the bag's folder (default DIR/bag)")
+    ex.add_argument("--every", type=int, default=1, help="keep every k-th sample (default 1)")
 
     px = sub.add_parser("px4", help="PX4: an airframe file for a phuav vehicle")
     pxs = px.add_subparsers(dest="px4_cmd", required=True, metavar="{airframe}")
@@ -126,7 +135,7 @@ def _main(args) -> int:
     except KeyboardInterrupt:
         print("phuav: interrupted", file=sys.stderr)
         return 130
-    except (ValueError, TypeError, FileNotFoundError, OSError) as e:
+    except (ValueError, TypeError, OSError, ModuleNotFoundError) as e:  # an extra's one line
         if args.debug:
             raise
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
@@ -171,6 +180,8 @@ def _dispatch(args) -> int:
         return 0
     if args.cmd == "limits":
         return _limits(args)
+    if args.cmd == "export":
+        return _export(args)
     if args.cmd == "px4":
         from phuav.app.schema import build_vehicle, load_scenario
         from phuav.bridges.px4 import airframe_text
@@ -254,6 +265,25 @@ def _doctor(args) -> int:
     return 0
 
 
+def _export(args) -> int:
+    import json
+
+    d = Path(args.dir)
+    log, meta = d / "log.csv", d / "metadata.json"
+    if not (log.is_file() and meta.is_file()):
+        raise FileNotFoundError(f"{d}: no log.csv and metadata.json there (a folder of phuav run)")
+    import pandas as pd
+
+    from phuav.bridges.ros import write_mcap
+
+    out = Path(args.out) if args.out else d / "bag"
+    m = json.loads(meta.read_text())
+    write_mcap(pd.read_csv(log), m, out, every=args.every)
+    files = sorted(out.glob("*.mcap"))
+    print(f"wrote {out} (rosbag2 in MCAP storage; open {files[0] if files else out} in Foxglove)")
+    return 0
+
+
 def _limits(args) -> int:
     from phuav.control import limits
     from phuav.model.vehicle import Hexarotor
@@ -317,8 +347,16 @@ def _run(args) -> int:
         from phuav.app.plotting import save_figures
 
         save_figures(res, out, kind=sc.name)
+    if args.mcap:
+        import shutil
+
+        from phuav.bridges.ros import write_mcap
+
+        if (out / "bag").is_dir():
+            shutil.rmtree(out / "bag")  # the run replaces its folder's bag with the rest
+        write_mcap(res.to_pandas(), res.meta, out / "bag")
     animated = _animate(res, out, args.quiet) if args.animate else []
-    _print_summary(res, sc, out, wall, plots=not args.no_plots, animated=animated)
+    _print_summary(res, sc, out, wall, plots=not args.no_plots, animated=animated, mcap=args.mcap)
     return 0 if res.ok else 3
 
 
@@ -387,7 +425,7 @@ def _run_with_progress(sim, sc, H0, T0, show):
         return sim.run(sc.duration, H0=H0, T0=T0, progress=tick)
 
 
-def _print_summary(res, sc, out, wall, plots=True, animated=()):
+def _print_summary(res, sc, out, wall, plots=True, animated=(), mcap=False):
     from rich.console import Console
     from rich.table import Table
 
@@ -458,7 +496,7 @@ def _print_summary(res, sc, out, wall, plots=True, animated=()):
         con.print(ptab)
     if sc.paper.notes:
         con.print(f"paper: {sc.paper.notes}")
-    extra = (["figures"] if plots else []) + list(animated)
+    extra = (["figures"] if plots else []) + list(animated) + (["bag/"] if mcap else [])
     con.print(f"wrote {out}/log.csv, metadata.json" + (f" and {', '.join(extra)}" if extra else ""))
     if not res.ok:
         con.print(
