@@ -52,7 +52,8 @@ def test_positive_definite_names_the_bad_axis():
 def test_a_scenario_gain_goes_through_the_same_checks():
     from phuav.app.schema import ScenarioError, load_scenario
 
-    with pytest.raises(ScenarioError, match="controller.K_t contains NaN or Inf"):
+    # NaN is refused by the schema itself, naming the entry (not a later "symmetric")
+    with pytest.raises(ScenarioError, match=r"controller.K_t.1 is NaN \(not a number\)"):
         load_scenario("free-flight", {"controller.K_t": [12.0, float("nan"), 12.0]})
     with pytest.raises(ScenarioError, match="controller.K_o must be symmetric"):
         load_scenario("free-flight", {"controller.K_o": [1, 0.1, 0, 0, 1, 0, 0, 0, 1]})

@@ -31,6 +31,7 @@ from pydantic import (
 
 from phuav.model.betax import BETAX
 from phuav.model.checks import matrix, require_positive_definite
+from phuav.model.constants import MAX_LATENCY
 
 __all__ = [
     "Scenario",
@@ -48,27 +49,41 @@ class ScenarioError(ValueError):
     """A scenario file or override is invalid; the message says how to fix it."""
 
 
+#: Stated bounds of the scenario's quantities (beyond them a run means nothing
+#: physical, or would not fit in memory); each is named in its error message.
+MAX_DURATION = 1.0e6  # s, about 11.6 days of simulated flight
+MAX_GAIN = 1.0e6  # |entry| of K_t (N/m), K_o (N m/rad), K_d
+
+
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=False, validate_assignment=True)
+    # strict: a boolean is not a number (TOML's integers still are floats);
+    # no NaN or Inf anywhere (_explain gives NaN its own message)
+    model_config = ConfigDict(
+        extra="forbid", frozen=False, validate_assignment=True, strict=True, allow_inf_nan=False
+    )
 
 
 class VehicleCfg(_Model):
     """The vehicle (docs/model.md §2); defaults are the paper's betaX (:mod:`phuav.model.betax`)."""
 
     preset: Literal["betax"] = Field("betax", description="vehicle family")
-    mass: float = Field(BETAX["mass"], gt=0, description="kg")
+    mass: float = Field(BETAX["mass"], gt=0, le=1.0e4, description="kg")
     J: list[float] = Field(
         list(BETAX["J"]), description="kg m^2: diagonal (3) or row-major 3x3 (9)"
     )
-    L: float = Field(BETAX["L"], gt=0, description="m, arm length")
+    L: float = Field(BETAX["L"], gt=0, le=100.0, description="m, arm length")
     alpha_deg: float = Field(BETAX["alpha_deg"], gt=0, lt=90, description="deg, cant angle α*")
-    drag_ratio: float = Field(BETAX["drag_ratio"], ge=0, description="m, drag-to-thrust ratio γ")
-    k_f: float = Field(BETAX["k_f"], gt=0, description="N/(rad/s)^2, thrust constant")
-    omega_max: float = Field(BETAX["omega_max"], gt=0, description="rad/s, top rotor speed")
+    drag_ratio: float = Field(
+        BETAX["drag_ratio"], ge=0, le=1.0, description="m, drag-to-thrust ratio γ"
+    )
+    k_f: float = Field(BETAX["k_f"], gt=0, le=1.0, description="N/(rad/s)^2, thrust constant")
+    omega_max: float = Field(
+        BETAX["omega_max"], gt=0, le=1.0e5, description="rad/s, top rotor speed"
+    )
     thrust_min: float | None = Field(
         None, ge=0, description="N, idle thrust (default: phuav.model.betax.IDLE_THRUST)"
     )
-    tau_m: float = Field(BETAX["tau_m"], ge=0, description="s, motor time constant")
+    tau_m: float = Field(BETAX["tau_m"], ge=0, le=10.0, description="s, motor time constant")
     ee_control_point: float = Field(
         BETAX["ee_control_point"], description="m, end-effector tip along body +x"
     )
@@ -172,9 +187,11 @@ class SensorCfg(_Model):
 class WallCfg(_Model):
     point: Vec3 = Field([1.0, 0.0, 0.0], description="m, a point of the wall plane")
     normal: Vec3 = Field([-1.0, 0.0, 0.0], description="unit normal, out of the wall")
-    stiffness: float = Field(1.0e4, gt=0, description="N/m")
-    damping: float = Field(1.0e5, ge=0, description="N s/m^2, Hunt-Crossley: F = k d + c d ḋ")
-    friction: float = Field(0.3, ge=0, description="Coulomb coefficient")
+    stiffness: float = Field(1.0e4, gt=0, le=1.0e9, description="N/m")
+    damping: float = Field(
+        1.0e5, ge=0, le=1.0e10, description="N s/m^2, Hunt-Crossley: F = k d + c d ḋ"
+    )
+    friction: float = Field(0.3, ge=0, le=10.0, description="Coulomb coefficient")
     friction_eps: float = Field(1.0e-2, gt=0, description="m/s, friction regularisation")
     sensor: SensorCfg = Field(default_factory=SensorCfg)
     until: float | None = Field(
@@ -202,12 +219,12 @@ class SensingCfg(_Model):
     attitude_noise: float = Field(0.0, ge=0, description="rad")
     gyro_noise: float = Field(0.0, ge=0, description="rad/s")
     velocity_noise: float = Field(0.0, ge=0, description="m/s")
-    latency: float = Field(0.0, ge=0, description="s")
+    latency: float = Field(0.0, ge=0, le=MAX_LATENCY, description="s")
 
 
 class TimingCfg(_Model):
-    physics_dt: float = Field(1.0e-3, gt=0, description="s")
-    control_rate: float = Field(100.0, gt=0, description="Hz")
+    physics_dt: float = Field(1.0e-3, gt=0, le=0.1, description="s")
+    control_rate: float = Field(100.0, gt=0, le=1.0e4, description="Hz")
 
 
 class CompareCfg(_Model):
@@ -246,7 +263,7 @@ class Scenario(_Model):
 
     name: str = Field("custom", description="scenario name (output folder out/NAME)")
     description: str = Field("", description="one line shown by `phuav list`")
-    duration: float = Field(20.0, gt=0, description="s")
+    duration: float = Field(20.0, gt=0, le=MAX_DURATION, description="s")
     seed: int = Field(0, ge=0, description="seeds every random stream (gusts, sensor noise)")
     ideal: bool = Field(False, description="continuous control law, no motor lag, no limits")
     vehicle: VehicleCfg = Field(default_factory=VehicleCfg)
@@ -331,6 +348,12 @@ def _explain(err: ValidationError, source: str) -> ScenarioError:
             hint = f"; did you mean '{cands[0]}'?" if cands else ""
             scope = ".".join(map(str, parent)) or "the top level"
             lines.append(f"unknown key '{key}' in {scope}{hint}")
+        elif e["type"] == "finite_number":
+            x = e.get("input")
+            what = "NaN (not a number)" if isinstance(x, float) and math.isnan(x) else repr(x)
+            lines.append(f"{where} is {what}: give a finite number")
+        elif e["type"] in ("float_type", "int_type") and isinstance(e.get("input"), bool):
+            lines.append(f"{where}: {e.get('input')!r} is a boolean, not a number: give a number")
         else:
             lines.append(f"{where}: {e['msg']} (got {e.get('input')!r})")
     return ScenarioError(f"{source}: " + "; ".join(lines))
@@ -454,15 +477,58 @@ def _check_gains(sc: Scenario, src: str):
                               _GAIN_UNITS[name]))  # fmt: skip
     try:
         for label, vals, n, unit in gains:
+            big = max((abs(v) for v in vals), default=0.0)
+            if big > MAX_GAIN:
+                raise ValueError(
+                    f"{label} has an entry of {big:g} {unit}, beyond the stated bound "
+                    f"{MAX_GAIN:g}: no rotor can follow such a gain; use a realistic value"
+                )
             M = _matrix(vals, n, label, unit, symmetric=True)
             require_positive_definite(label, M)
     except ValueError as e:
         raise ScenarioError(f"{src}: {e}") from None
+    _check_consistency(sc, src)
     t = c.tank
     if not t.min <= t.initial <= t.max:
         raise ScenarioError(
             f"{src}: controller.tank needs min <= initial <= max; got min={t.min}, "
             f"initial={t.initial}, max={t.max} (J)"
+        )
+
+
+def _check_consistency(sc: Scenario, src: str):
+    """What no single field can check: keyframe order, latency against the run,
+    the CoM inside the vehicle, the physics step against the controller's."""
+    ts = [k.t for k in sc.reference.keyframes]
+    for i in range(1, len(ts)):
+        if not ts[i] > ts[i - 1]:
+            raise ScenarioError(
+                f"{src}: reference.keyframes[{i}].t = {ts[i]:g} s is not after "
+                f"keyframes[{i - 1}].t = {ts[i - 1]:g} s: keyframe times must strictly "
+                "increase; order them, one time each"
+            )
+    period = 1.0 / sc.timing.control_rate
+    if sc.duration < period * (1 - 1e-9):
+        raise ScenarioError(
+            f"{src}: duration = {sc.duration:g} s is shorter than one controller tick "
+            f"({period:g} s): lengthen it"
+        )
+    if sc.sensing.latency >= sc.duration:
+        raise ScenarioError(
+            f"{src}: sensing.latency = {sc.sensing.latency:g} s is not shorter than the run "
+            f"(duration = {sc.duration:g} s): the controller would never see the vehicle; "
+            "lower sensing.latency"
+        )
+    off = math.hypot(*sc.vehicle.com_offset)
+    if off >= sc.vehicle.L:
+        raise ScenarioError(
+            f"{src}: vehicle.com_offset puts the centre of mass {off:g} m from the geometric "
+            f"centre, outside the arms (L = {sc.vehicle.L:g} m); it must be shorter than L"
+        )
+    if sc.timing.physics_dt > period * (1 + 1e-9):
+        raise ScenarioError(
+            f"{src}: timing.physics_dt = {sc.timing.physics_dt:g} s is longer than the "
+            f"controller's period (1/control_rate = {period:g} s); lower physics_dt"
         )
 
 

@@ -445,9 +445,28 @@ def so3_exp(w) -> np.ndarray:
     return _g_so3_exp(_as_float(w, "w", (3,)))
 
 
+def _on_so3(R, name: str):
+    """Refuse a matrix off SO(3) (beyond :data:`ROTATION_TOL`), naming the measure:
+    the maps below are defined on rotations only, and would return a silent
+    wrong answer for anything else (so3_log(2 I) would be zero)."""
+    if not np.all(np.isfinite(R)):
+        raise ValueError(f"{name} contains NaN or Inf")
+    err = rotation_error(R)
+    if np.any(err > ROTATION_TOL):
+        raise ValueError(
+            f"{name} is not a rotation: ‖RᵀR − I‖_F = {np.max(err):.3g} > {ROTATION_TOL:g}; "
+            "re-orthonormalise it (e.g. phuav.se3.so3_exp(so3_log(R)) of a nearby rotation)"
+        )
+    if np.any(np.linalg.det(R) < 0):
+        raise ValueError(f"{name} has det R = −1 (a reflection), not a rotation")
+
+
 def so3_log(R) -> np.ndarray:
-    """Rotation vector ω with exp(ω̃) = R and |ω| ≤ π, (..., 3, 3) → (..., 3)."""
-    return _g_so3_log(_as_float(R, "R", (3, 3)))
+    """Rotation vector ω with exp(ω̃) = R and |ω| ≤ π, (..., 3, 3) → (..., 3);
+    R must be on SO(3) (``ValueError`` otherwise)."""
+    R = _as_float(R, "R", (3, 3))
+    _on_so3(R, "R")
+    return _g_so3_log(R)
 
 
 def exp(T) -> np.ndarray:
@@ -457,17 +476,17 @@ def exp(T) -> np.ndarray:
 
 def log(H) -> np.ndarray:
     """Logarithm SE(3) → se(3): pose (..., 4, 4) → twist (ω, v) (..., 6), |ω| ≤ π."""
-    return _g_log(_as_float(H, "H", (4, 4)), _D6)
+    return _g_log(check_pose(H, "H"), _D6)
 
 
 def inv(H) -> np.ndarray:
     """Inverse pose H⁻¹ = [[Rᵀ, −Rᵀ ξ], [0, 1]], (..., 4, 4)."""
-    return _g_inv(_as_float(H, "H", (4, 4)))
+    return _g_inv(check_pose(H, "H"))
 
 
 def Ad(H) -> np.ndarray:
     """Adjoint Ad_H = [[R, 0], [ξ̃ R, R]] (Section II), (..., 4, 4) → (..., 6, 6)."""
-    return _g_Ad(_as_float(H, "H", (4, 4)), _D6)
+    return _g_Ad(check_pose(H, "H"), _D6)
 
 
 def ad(T) -> np.ndarray:

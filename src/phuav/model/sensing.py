@@ -19,6 +19,7 @@ from phuav._jit import core, local
 from phuav._layout import Layout
 from phuav.lie.se3 import _so3_exp_into
 from phuav.model.checks import nonneg
+from phuav.model.constants import MAX_LATENCY
 
 __all__ = ["Sensing", "Timing"]
 
@@ -83,6 +84,11 @@ class Sensing:
         nonneg("sensing.gyro_noise", self.gyro_noise, "rad/s")
         nonneg("sensing.velocity_noise", self.velocity_noise, "m/s")
         nonneg("sensing.latency", self.latency, "s")
+        if self.latency > MAX_LATENCY:
+            raise ValueError(
+                f"sensing.latency = {self.latency:g} s is beyond the stated bound "
+                f"{MAX_LATENCY:g} s (the paper's loop has tens of ms); lower it"
+            )
 
     @property
     def ideal(self) -> bool:

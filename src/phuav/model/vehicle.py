@@ -475,6 +475,12 @@ class Multirotor:
             raise ValueError(f"J must be a 3x3 inertia matrix (kg m^2); got shape {J.shape}")
         require_symmetric("J", J)
         require_positive_definite("J", J)
+        e = np.linalg.eigvalsh(J)  # ascending principal moments
+        if e[0] + e[1] < e[2] * (1.0 - 1e-9):
+            raise ValueError(
+                f"J: principal moments {np.round(e, 6).tolist()} kg m^2 break the triangle "
+                "inequality (J1 + J2 >= J3): no rigid body has this inertia; check J"
+            )
         J.setflags(write=False)
         object.__setattr__(self, "J", J)
         H = se3.check_pose(self.H_B_E, "H_B_E").copy()

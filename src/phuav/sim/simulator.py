@@ -180,13 +180,28 @@ class Simulator:
     def __post_init__(self):
         vs = [self.vehicle] if isinstance(self.vehicle, Multirotor) else list(self.vehicle)
         cs = self.controller if isinstance(self.controller, (list, tuple)) else None
-        N = max(len(vs), len(cs) if cs else 1, self.n or 1)
+        if self.n is not None and (
+            isinstance(self.n, bool) or not float(self.n).is_integer() or self.n < 1
+        ):
+            raise ValueError(f"n (the batch size) must be a whole number >= 1; got {self.n!r}")
+        N = max(len(vs), len(cs) if cs else 1, int(self.n or 1))
         if len(vs) == 1:
             vs = vs * N
         if len(vs) != N:
             raise ValueError(f"got {len(vs)} vehicles for a batch of {N}")
         self.vehicles = vs
         self.N = N
+        # the compiled loop sizes its rotor arrays by the first vehicle: every
+        # model it is given must have that many rotors
+        nr = vs[0].n_rotors
+        for label, m in [(f"vehicle {i}", v) for i, v in enumerate(vs)] + [
+            ("allocation_model", self.allocation_model)
+        ]:
+            if m is not None and m.n_rotors != nr:
+                raise ValueError(
+                    f"{label} has {m.n_rotors} rotors, vehicle 0 has {nr}: a batch and its "
+                    "allocation model must have the same rotors; use one rotor count"
+                )
         check_allocation_mode(self.allocation, vs[0].n_rotors)
         self._specs, self._python = _controller_specs(self.controller, N)
         if self.ideal and self._specs is None:
@@ -269,6 +284,11 @@ class Simulator:
         tm = self.timing
         dt_c = tm.control_dt
         n_ticks = int(round(duration / dt_c))
+        if n_ticks < 1:
+            raise ValueError(
+                f"duration = {duration:g} s is shorter than one controller tick ({dt_c:g} s): "
+                "a run needs at least one; lengthen it"
+            )
         log_every = int(log_every)
         # order="C": a copy of a broadcast view would otherwise put the vehicle index
         # innermost, which compiles a second, slower kernel layout
@@ -321,6 +341,11 @@ class Simulator:
         gust = GustState(self.environment.wind, N, dt_c, rng_wind)
         fsensor = SensorState(self.environment.wall, N, dt_c, rng_force)
         est = Estimator(self.sensing, dt_c, rng_sense)
+        if est.delay >= n_ticks:
+            raise ValueError(
+                f"sensing.latency = {self.sensing.latency:g} s is not shorter than the run "
+                f"({duration:g} s): the controller would never see the vehicle; lower it"
+            )
         ext = self.environment.external
         summary_only = record == "summary"
 
