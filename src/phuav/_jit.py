@@ -180,9 +180,19 @@ def quiet_first_class_functions():
         yield
 
 
+#: Options of a core that only compiled code calls: no CPython wrapper (the
+#: code that unboxes every argument from Python objects, as large as the core
+#: itself for the loop's named tuples of arrays) and no C wrapper.  Compiling
+#: and caching the wrappers of the loop's ~60 cores was about a third of a
+#: cold start.  A function called from Python is compiled with ``JIT`` alone
+#: (``njit(**JIT)``), as the loop's drivers and ``kernel.advance_serial`` are.
+CORE = dict(JIT, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+
+
 def core(fn):
-    """Compile an element-wise core with the project's settings."""
-    return njit(**JIT)(fn)
+    """Compile an element-wise core with the project's settings (called from
+    compiled code only: see :data:`CORE`)."""
+    return njit(**CORE)(fn)
 
 
 def inline_core(fn):

@@ -42,8 +42,9 @@ import math
 from collections import namedtuple
 
 import numpy as np
+from numba import njit
 
-from phuav._jit import borrow, core, inline_core, local
+from phuav._jit import JIT, borrow, core, inline_core, local
 from phuav._layout import Layout
 from phuav.lie.se3 import _ad_apply, _cross_into, _mul4_into, _se3_exp_into
 from phuav.model.dynamics import _pdot_into, _twist_into
@@ -415,7 +416,7 @@ def _advance_one(b, plant, drive, law, h, nsub, contact, wk):
     return st
 
 
-@core
+@njit(**JIT)
 def advance_serial(body, plant, drive, law, h, nsub, status, contact):
     """Advance every vehicle of a batch whose status is OK by ``nsub`` steps of ``h``.
 
