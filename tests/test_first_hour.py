@@ -110,3 +110,20 @@ def test_first_use_says_it_compiles_and_keeps_it_out_of_the_run_time(tmp_path):
     assert d.returncode == 0, d.stderr
     for line in ("numba cache: " + str(tmp_path / "cache"), "warm", "numba threads:", "Chromium"):
         assert line in d.stdout, line
+
+
+def test_a_users_numba_cache_dir_is_still_keyed_by_the_source(tmp_path):
+    """numba's own cache misses an edit to a kernel another module calls (stale
+    code, or a crash): in the user's NUMBA_CACHE_DIR phuav keys its subfolder by
+    the hash of its sources, as it does in ~/.cache/phuav/numba."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "c"))
+    code = "import phuav._jit as j, numba; print(j.CACHE_DIR); print(numba.config.CACHE_DIR)"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    ours, numbas = r.stdout.split()
+    assert ours == numbas and ours.startswith(str(tmp_path / "c" / "phuav-"))
+    assert len(ours.rsplit("phuav-", 1)[1]) == 16  # the source hash

@@ -17,7 +17,9 @@ changes in another module, and a stale entry can crash the interpreter.  So
 phuav keeps its cache in a folder named by a hash of its own source files
 (``~/.cache/phuav/numba/<hash>``, or under ``$XDG_CACHE_HOME``): any edit,
 ``git pull`` or upgrade starts a fresh cache.  ``NUMBA_CACHE_DIR`` set by the
-user wins; if the folder cannot be written, numba's default is used.
+user gives the folder, and phuav keys a subfolder ``phuav-<hash>`` in it the same
+way (without it, an edit to a kernel would load stale code that calls it); if
+the folder cannot be written, numba's default is used.
 
 The batched gufuncs are built on first call, not at import: loading one from
 the cache costs ~10 ms, and a run of the simulator calls only a few of them.
@@ -58,15 +60,17 @@ from numba.extending import intrinsic
 
 def _source_keyed_cache_dir() -> str | None:
     """A numba cache folder unique to this exact phuav source (see module docstring)."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return None
     h = hashlib.sha256(numba.__version__.encode())
     root = Path(__file__).parent
     for p in sorted(root.rglob("*.py")):  # every subpackage: a kernel may call into any
         h.update(p.relative_to(root).as_posix().encode())
         h.update(p.read_bytes())
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    d = base / "phuav" / "numba" / h.hexdigest()[:16]
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    if user:  # the user's folder, and in it one keyed by the source as ours is
+        d = Path(user) / f"phuav-{h.hexdigest()[:16]}"
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        d = base / "phuav" / "numba" / h.hexdigest()[:16]
     try:
         d.mkdir(parents=True, exist_ok=True)
         probe = d / ".write-test"
