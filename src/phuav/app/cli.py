@@ -325,6 +325,7 @@ def _run(args) -> int:
     # the ideal run has its own default folder: it must not replace the realistic one
     default = Path("out") / (f"{sc.name}-ideal" if sc.ideal else sc.name)
     out = Path(args.out) if args.out else default
+    _check_out(out)  # before the run: not after minutes of simulation
     _note_replaced_run(out, args.quiet)
     if cold:
         _warm_up(sc)
@@ -383,6 +384,20 @@ def _animate(res, out: Path, quiet: bool) -> list[str]:
             task = prog.add_task("frames", total=1)  # the frame count comes with frame 1
             animate(res, paths, progress=lambda j, n: prog.update(task, completed=j, total=n))
     return [p.name for p in paths]
+
+
+def _check_out(out: Path) -> None:
+    """Refuse an output folder that cannot be written, in one line."""
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"--out {out} is a file, not a folder; give a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".phuav-write-test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as e:
+        why = e.strerror or e
+        raise OSError(f"--out {out} cannot be written ({why}); pick another folder") from None
 
 
 def _note_replaced_run(out: Path, quiet: bool) -> None:

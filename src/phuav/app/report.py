@@ -133,7 +133,9 @@ def write_report(run_dir, *, out=None) -> Path:
     FileNotFoundError
         If the folder, its ``log.csv`` or its ``metadata.json`` is missing.
     ValueError
-        If ``metadata.json`` is not valid JSON.
+        If ``metadata.json`` is not valid JSON, or a file it lists (with its
+        size and SHA-256) is missing or differs: a run cut short or files mixed
+        from two runs.
     """
     d = Path(run_dir)
     if not d.is_dir():
@@ -150,6 +152,9 @@ def write_report(run_dir, *, out=None) -> Path:
         meta = json.loads((d / "metadata.json").read_text(encoding="utf-8"))
     except json.JSONDecodeError as e:
         raise ValueError(f"{d / 'metadata.json'}: not valid JSON ({e})") from None
+    from phuav.sim.results import check_files
+
+    check_files(d, meta)  # the log is the one this metadata was written with
     columns, n_rows, t_span = _read_log(d / "log.csv")
     images = _images(d)
     page = _page(d, meta, columns, n_rows, t_span, images)

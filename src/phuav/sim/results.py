@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import enum
+import hashlib
 import json
 import math
+import os
 import re
+import shutil
+import tempfile
 from collections import namedtuple
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -353,35 +357,49 @@ class Result:
         from phuav import __version__
 
         d = Path(directory)
+        if d.exists() and not d.is_dir():
+            raise FileExistsError(f"{d} is a file, not a folder: give --out a folder")
         d.mkdir(parents=True, exist_ok=True)
         import pyarrow as pa
         import pyarrow.csv as pacsv
 
-        cols = self.columns(vehicle)
-        table = _arrow_table(pa, cols)
-        # pyarrow writes each float's shortest exact representation (it reads back
-        # bit for bit), and is ~7x faster than pandas' to_csv
-        pacsv.write_csv(table, d / "log.csv")
-        if parquet:
-            import pyarrow.parquet as pq
+        # written whole or not at all: the files go to a scratch folder inside d,
+        # the old metadata.json goes first (a new log never sits beside an old
+        # run's metadata), the new files are renamed in, metadata.json last, and
+        # it names the files it belongs to with their sizes and SHA-256
+        tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=d))
+        try:
+            cols = self.columns(vehicle)
+            table = _arrow_table(pa, cols)
+            # pyarrow writes each float's shortest exact representation (it reads back
+            # bit for bit), and is ~7x faster than pandas' to_csv
+            pacsv.write_csv(table, tmp / "log.csv")
+            if parquet:
+                import pyarrow.parquet as pq
 
-            pq.write_table(table, d / "log.parquet")
-        if mat:
-            from scipy.io import savemat
+                pq.write_table(table, tmp / "log.parquet")
+            if mat:
+                from scipy.io import savemat
 
-            data = dict(cols)
-            data["columns"] = np.array(list(cols), dtype=object)
-            savemat(d / "log.mat", data, do_compression=True)
-        meta = dict(self.meta)
-        meta.update(
-            columns=self.units(vehicle),
-            phuav_version=__version__,
-            provenance=provenance(),
-            scenario=scenario if scenario is not None else self.meta.get("scenario"),
-            summary=self.summary(vehicle),
-            status=self.status_of(vehicle).value,
-        )
-        (d / "metadata.json").write_text(json.dumps(meta, indent=2, default=_json_default))
+                data = dict(cols)
+                data["columns"] = np.array(list(cols), dtype=object)
+                savemat(tmp / "log.mat", data, do_compression=True)
+            meta = dict(self.meta)
+            meta.update(
+                columns=self.units(vehicle),
+                phuav_version=__version__,
+                provenance=provenance(),
+                scenario=scenario if scenario is not None else self.meta.get("scenario"),
+                summary=self.summary(vehicle),
+                status=self.status_of(vehicle).value,
+                files={p.name: file_record(p) for p in sorted(tmp.iterdir())},
+            )
+            (tmp / "metadata.json").write_text(json.dumps(meta, indent=2, default=_json_default))
+            (d / "metadata.json").unlink(missing_ok=True)
+            for p in sorted(tmp.iterdir(), key=lambda p: p.name == "metadata.json"):
+                os.replace(p, d / p.name)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
         return d
 
     def plot(self, vehicle: int = 0):
@@ -389,6 +407,32 @@ class Result:
         from phuav.app.plotting import plot_overview
 
         return plot_overview(self, vehicle)
+
+
+def file_record(path) -> dict:
+    """``{"bytes": size, "sha256": hex}`` of a file, as ``metadata.json`` lists it."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return {"bytes": Path(path).stat().st_size, "sha256": h.hexdigest()}
+
+
+def check_files(directory, meta: dict) -> None:
+    """Refuse, in one line, a run folder whose files are not the ones its
+    ``metadata.json`` was written with (an interrupted or a mixed write)."""
+    d = Path(directory)
+    for name, rec in (meta.get("files") or {}).items():
+        p = d / name
+        if not p.is_file():
+            raise ValueError(f"{d}: {name} is missing, but metadata.json lists it; rerun the run")
+        got = file_record(p)
+        if got != rec:
+            what = "size" if got["bytes"] != rec.get("bytes") else "SHA-256"
+            raise ValueError(
+                f"{d}: {name} does not belong to this metadata.json (its {what} differs: "
+                "written by another run, changed or cut short); rerun the run"
+            )
 
 
 def _arrow_table(pa, cols: dict):
