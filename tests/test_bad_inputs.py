@@ -161,3 +161,24 @@ def test_the_public_se3_maps_refuse_a_matrix_off_so3():
         with pytest.raises(ValueError, match="not on SO\\(3\\)"):
             fn(H)
     np.testing.assert_allclose(se3.so3_log(se3.rot_z(0.3)), [0.0, 0.0, 0.3])  # on SO(3): fine
+
+
+@pytest.mark.parametrize(
+    ("vary", "fragment"),
+    [
+        ("timing.control_rate=choice:100.0,300.0", "the value 300.0 gives an invalid scenario"),
+        ("vehicle.J=scale:-1:1", "the factor -1.0 gives an invalid scenario: J must be positive"),
+    ],
+)
+def test_a_sweep_checks_every_edge_by_building_it(vary, fragment, tmp_path):
+    """Both passed the up-front check (schema only) and then failed run by run."""
+    r = cli("sweep", "free-flight", "--n", "4", "--vary", vary, "--set", "duration=1",
+            "--out", str(tmp_path / "s"), "--no-plot")  # fmt: skip
+    assert r.returncode == 2 and fragment in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "s" / "results.parquet").exists()
+
+
+def test_a_log_too_large_for_the_machine_is_one_line_at_the_cli(tmp_path):
+    r = cli("run", "free-flight", "--duration", "900000", "--no-plots", "--out", "o", cwd=tmp_path)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "record='summary'" in r.stderr and "phuav: error: record='full' would log" in r.stderr

@@ -135,7 +135,8 @@ def _main(args) -> int:
     except KeyboardInterrupt:
         print("phuav: interrupted", file=sys.stderr)
         return 130
-    except (ValueError, TypeError, OSError, ModuleNotFoundError) as e:  # an extra's one line
+    # ModuleNotFoundError: an extra's one line; MemoryError: a refused log size
+    except (ValueError, TypeError, OSError, ModuleNotFoundError, MemoryError) as e:
         if args.debug:
             raise
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__

@@ -175,9 +175,9 @@ def run_sweep(
             for v in d.edges():
                 ov: dict = {}
                 d.apply(v, ov)
-                try:
-                    load_scenario(source, {**dict(base_ov), **ov})
-                except ScenarioError as e:
+                try:  # validated and built: the vehicle's and controller's checks too
+                    build(load_scenario(source, {**dict(base_ov), **ov}))
+                except (ScenarioError, ValueError) as e:
                     what = "factor" if d.kind == "scale" else "value"
                     msg = str(e).split(": ", 1)[-1]
                     raise ValueError(
