@@ -423,3 +423,32 @@ def test_dask_sweep_survives_a_worker_killed_mid_sweep(tmp_path):
         pd.testing.assert_frame_equal(stable(table), stable(ref))
     finally:
         cluster.close()
+
+
+def test_two_sweeps_into_one_folder_at_once_are_refused(tmp_path):
+    """Two sweeps started together used to both exit 0 with their rows mixed in one
+    results.parquet; the folder's lock now refuses the second, in one line, and the
+    first finishes whole."""
+    n, out = 8, tmp_path / "both"
+    common = ["--chunk", "2", "--workers", "1", "--quiet", "--no-plot", "--out", str(out)]
+    args = [*PHUAV, "sweep", "free-flight", "--n", str(n), "--duration", "1", *common]
+    first = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env={**os.environ, PAUSE_ENV: "1"})  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while n_parts(out) < 1:  # the first holds the lock and waits after its first part
+            assert first.poll() is None, first.communicate()
+            assert time.monotonic() < deadline, "no part file appeared"
+            time.sleep(0.01)
+        # another sweep (another seed) into the same folder, while the first runs
+        second = subprocess.run([*args, "--seed", "2"], capture_output=True, text=True,
+                                timeout=300)  # fmt: skip
+        assert second.returncode == 2, second.stderr
+        assert "another sweep is running in" in second.stderr and "Traceback" not in second.stderr
+    finally:
+        first.kill()
+        first.wait()
+    # the lock goes with its process: a rerun of the first finishes it
+    rerun = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr
+    assert len(pd.read_parquet(out / "results.parquet")) == n

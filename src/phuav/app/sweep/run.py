@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -200,6 +201,15 @@ def run_sweep(
         )
     )
     out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with _one_sweep_at_a_time(out):
+        return _run_locked(out, identity, job, n, dists, workers, chunk, scheduler, base,
+                           base_sim, progress, plot)  # fmt: skip
+
+
+def _run_locked(out, identity, job, n, dists, workers, chunk, scheduler, base, base_sim,
+                progress, plot):  # fmt: skip
+    """The rest of :func:`run_sweep`, with the folder's lock held."""
     _prepare_dir(out, identity)
     parts = out / "parts"
     inputs = [d.key for d in dists]
@@ -275,6 +285,36 @@ def run_sweep(
         out=str(out),
     )
     return df
+
+
+@contextlib.contextmanager
+def _one_sweep_at_a_time(out: Path):
+    """Hold ``out/.sweep.lock`` (an OS file lock, released if the process dies) for
+    the sweep: a second sweep into the same folder is refused, in one line,
+    instead of mixing its rows into the first one's."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: no lock
+        yield
+        return
+    f = open(out / ".sweep.lock", "a+")
+    try:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            who = f.read().strip() or "another process"
+            raise ValueError(
+                f"another sweep is running in {out} ({who}); wait for it to finish or "
+                "choose another --out"
+            ) from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"pid {os.getpid()}")
+        f.flush()
+        yield
+    finally:
+        f.close()
 
 
 def _warm(sc, built) -> None:
