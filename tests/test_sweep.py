@@ -20,6 +20,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from phuav.app.sweep import PAUSE_ENV, DaskMissingError, parse_vary, run_sweep
+from phuav.app.sweep.parts import _write_part, fingerprint
 
 #: the paper's K_o has equal co-stiffnesses (Assumption 1): expected, not the subject here
 pytestmark = pytest.mark.filterwarnings("ignore::phuav.control.ebpbc.AssumptionWarning")
@@ -37,6 +38,13 @@ def sweep(out, n=6, vary=VARY, **kw):
 
 def stable(df):
     return df.drop(columns=VOLATILE).reset_index(drop=True)
+
+
+def _fingerprint_of(out):
+    import json
+
+    identity = json.loads((Path(out) / "sweep.json").read_text())
+    return fingerprint({k: v for k, v in identity.items() if k != "info"})
 
 
 def n_parts(out):
@@ -145,13 +153,44 @@ def test_a_retried_chunk_written_twice_counts_once(tmp_path):
     parts = tmp_path / "parts"
     # a task that ran twice (Dask retry) delivers its chunk again, under another name
     (parts / "chunk-00000.parquet").rename(parts / "chunk-00000.parquet.bak")
-    first = pd.read_parquet(parts / "chunk-00000.parquet.bak")
-    first.to_parquet(parts / "chunk-00000.parquet", index=False)
-    first.iloc[1:].to_parquet(parts / "chunk-00001.parquet", index=False)
+    (parts / "chunk-00000.parquet.bak").rename(parts / "chunk-00000.parquet")
+    first = pd.read_parquet(parts / "chunk-00000.parquet")
+    inputs = list(VARY)
+    _write_part(parts, first.iloc[1:].to_dict("records"), inputs, _fingerprint_of(tmp_path))
     again = sweep(tmp_path, n=4, workers=1, chunk=2, plot=False)
     assert again.attrs["executed"] == 0
     assert again["run_id"].tolist() == [0, 1, 2, 3]
     pd.testing.assert_frame_equal(stable(again), stable(df))
+
+
+def test_a_foreign_or_corrupted_part_is_run_again(tmp_path):
+    """A part copied in from another sweep (another seed) and a part whose value
+    changed silently (a flipped byte that still parses) are both left out, with a
+    warning, and their runs are run again: the table equals the clean one."""
+    clean = sweep(tmp_path / "clean", n=4, workers=1, chunk=2, plot=False)
+    sweep(tmp_path / "other", n=4, workers=1, chunk=2, plot=False, seed=99)
+    d = tmp_path / "mixed"
+    sweep(d, n=4, workers=1, chunk=2, plot=False)
+    parts = d / "parts"
+    (parts / "chunk-00000.parquet").write_bytes(
+        (tmp_path / "other" / "parts" / "chunk-00000.parquet").read_bytes()
+    )
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(parts / "chunk-00002.parquet")
+    df = t.to_pandas()
+    df.loc[0, "final_position_error_m"] *= 1.0000001  # the silent change
+    import pyarrow as pa
+
+    changed = pa.Table.from_pandas(df, preserve_index=False)
+    changed = changed.replace_schema_metadata(t.schema.metadata)
+    pq.write_table(changed, parts / "chunk-00002.parquet")
+    with pytest.warns(UserWarning) as caught:
+        again = sweep(d, n=4, workers=1, chunk=2, plot=False)
+    said = " ".join(str(w.message) for w in caught)
+    assert "belongs to another sweep" in said and "do not match their checksum" in said
+    assert again.attrs["executed"] == 4
+    pd.testing.assert_frame_equal(stable(again), stable(clean))
 
 
 # ------------------------------------------------------------------ interruption

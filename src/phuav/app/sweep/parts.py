@@ -7,6 +7,7 @@ reads them back and runs only the missing run ids.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -56,24 +57,71 @@ def _atomic_parquet(df, path: Path) -> None:
             tmp.unlink()
 
 
-def _write_part(parts: Path, rows: list[dict], inputs: list[str]) -> None:
+def fingerprint(identity: dict) -> str:
+    """SHA-256 of a sweep's identity (``sweep.json`` without ``info``): every part
+    file carries it, so a part copied in from another sweep is recognised."""
+    return hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _content_sha(df) -> str:
+    """SHA-256 of a table's values and column names (not of the file's bytes,
+    which the parquet writer may lay out differently)."""
     import pandas as pd
+
+    h = hashlib.sha256("\x1f".join(map(str, df.columns)).encode())
+    h.update(pd.util.hash_pandas_object(df, index=False).to_numpy().tobytes())
+    return h.hexdigest()
+
+
+def _write_part(parts: Path, rows: list[dict], inputs: list[str], sweep: str = "") -> None:
+    """One chunk's rows as ``chunk-FIRST.parquet``, with the sweep's fingerprint and
+    the rows' checksum in the file's metadata (checked by :func:`_read_parts`)."""
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
     df = _ordered(pd.DataFrame(rows), inputs)
     first = int(df["run_id"].min())
-    _atomic_parquet(df, parts / f"chunk-{first:05d}.parquet")
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    meta = {**(table.schema.metadata or {}), b"phuav_sweep": sweep.encode(),
+            b"phuav_sha256": _content_sha(df).encode()}  # fmt: skip
+    path = parts / f"chunk-{first:05d}.parquet"
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        pq.write_table(table.replace_schema_metadata(meta), tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
-def _read_parts(parts: Path, n: int):
-    """The rows already done (deduplicated by run id), or None."""
+def _read_parts(parts: Path, n: int, sweep: str = ""):
+    """The rows already done (deduplicated by run id), or None.  A part that
+    cannot be read, that belongs to another sweep (``sweep``: its fingerprint)
+    or whose rows do not match their checksum is left out with a warning: its
+    runs are simply run again."""
     import pandas as pd
+    import pyarrow.parquet as pq
 
     frames = []
     for p in sorted(parts.glob("chunk-*.parquet")):
         try:
-            frames.append(pd.read_parquet(p))
+            table = pq.read_table(p)
+            df = table.to_pandas()
         except (OSError, ValueError) as e:  # unreadable: its runs are simply run again
             warnings.warn(f"ignoring unreadable part {p}: {e}", stacklevel=3)
+            continue
+        meta = table.schema.metadata or {}
+        if sweep and meta.get(b"phuav_sweep", b"").decode() != sweep:
+            warnings.warn(f"ignoring part {p}: it belongs to another sweep; its runs run again",
+                          stacklevel=3)  # fmt: skip
+            continue
+        want = meta.get(b"phuav_sha256", b"").decode()
+        if want and _content_sha(df) != want:
+            warnings.warn(f"ignoring part {p}: its rows do not match their checksum (corrupted); "
+                          "its runs run again", stacklevel=3)  # fmt: skip
+            continue
+        frames.append(df)
     if not frames:
         return None
     df = pd.concat(frames, ignore_index=True)

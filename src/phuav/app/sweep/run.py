@@ -25,6 +25,7 @@ from phuav.app.sweep.parts import (
     _prepare_dir,
     _read_parts,
     _write_part,
+    fingerprint,
 )
 from phuav.app.sweep.runner import _chunks, _execute_local, _usable_cpus
 from phuav.app.sweep.spec import _as_distributions, _parse_value, _resolve
@@ -211,10 +212,11 @@ def _run_locked(out, identity, job, n, dists, workers, chunk, scheduler, base, b
                 progress, plot):  # fmt: skip
     """The rest of :func:`run_sweep`, with the folder's lock held."""
     _prepare_dir(out, identity)
+    sweep = fingerprint(identity)
     parts = out / "parts"
     inputs = [d.key for d in dists]
 
-    done_df = _read_parts(parts, n)
+    done_df = _read_parts(parts, n, sweep)
     done = set() if done_df is None else set(int(i) for i in done_df["run_id"])
     todo = [i for i in range(n) if i not in done]
     if workers is None:
@@ -239,7 +241,7 @@ def _run_locked(out, identity, job, n, dists, workers, chunk, scheduler, base, b
         def on_done(rows):
             nonlocal executed, written
             with lock:
-                _write_part(parts, rows, inputs)
+                _write_part(parts, rows, inputs, sweep)
                 executed += len(rows)
                 written += 1
                 bar.advance(len(rows))
@@ -266,7 +268,7 @@ def _run_locked(out, identity, job, n, dists, workers, chunk, scheduler, base, b
             bar.stop()
     wall = time.perf_counter() - t0
 
-    df = _read_parts(parts, n)
+    df = _read_parts(parts, n, sweep)
     if df is None or len(df) != n or not np.array_equal(df["run_id"].to_numpy(), np.arange(n)):
         have = 0 if df is None else len(df)
         raise RuntimeError(f"the sweep in {out} has {have} of {n} runs after running; rerun it")
