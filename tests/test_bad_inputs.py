@@ -182,3 +182,16 @@ def test_a_log_too_large_for_the_machine_is_one_line_at_the_cli(tmp_path):
     r = cli("run", "free-flight", "--duration", "900000", "--no-plots", "--out", "o", cwd=tmp_path)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "record='summary'" in r.stderr and "phuav: error: record='full' would log" in r.stderr
+
+
+def test_a_binary_or_absurdly_nested_file_is_one_line_naming_it(tmp_path):
+    binary = tmp_path / "bin.toml"
+    binary.write_bytes(bytes(range(128, 256)))
+    with pytest.raises(ScenarioError, match=r"bin.toml: not a text file \(byte 0 is not UTF-8\)"):
+        load_scenario(binary)
+    deep = tmp_path / "deep.toml"
+    deep.write_text("a = " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(ScenarioError, match="deep.toml: nested too deeply"):
+        load_scenario(deep)
+    r = cli("run", str(deep), "--no-plots")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "RecursionError" not in r.stderr

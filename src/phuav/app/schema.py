@@ -395,7 +395,13 @@ def scenario_source(name_or_path: str | Path) -> tuple[str, Path | None]:
             raise ScenarioError(f"{src} is a folder, not a scenario file (a .toml file)")
         if not p.is_file():
             raise ScenarioError(f"scenario file not found: {src}")
-        return p.read_text(), p
+        try:
+            return p.read_bytes().decode("utf-8"), p
+        except UnicodeDecodeError as e:
+            raise ScenarioError(
+                f"{src}: not a text file (byte {e.start} is not UTF-8); a scenario is a "
+                "TOML text file (phuav show NAME prints one to start from)"
+            ) from None
     return builtin_text(src), None
 
 
@@ -433,6 +439,11 @@ def load_scenario(name_or_path: str | Path, overrides=None, **kw) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{src}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise ScenarioError(
+            f"{src}: nested too deeply to be a scenario (arrays or tables inside each "
+            "other thousands of levels deep); check the file"
+        ) from None
     items = []
     if isinstance(overrides, dict):
         items += list(overrides.items())
