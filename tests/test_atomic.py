@@ -36,6 +36,8 @@ def test_metadata_names_its_files_and_the_report_checks_them(two_runs, tmp_path)
     assert sorted(meta["files"]) == ["log.csv", "log.parquet"]
     assert meta["files"]["log.csv"]["bytes"] == (tmp_path / "a" / "log.csv").stat().st_size
     write_report(tmp_path / "a")
+    a.save(tmp_path / "a")  # again without parquet: the old log.parquet must not stay behind
+    assert not (tmp_path / "a" / "log.parquet").exists()
     # another run's log copied in: same size class, different bytes
     (tmp_path / "a" / "log.csv").write_bytes((tmp_path / "b" / "log.csv").read_bytes())
     with pytest.raises(ValueError, match="log.csv does not belong to this metadata.json"):

@@ -228,3 +228,29 @@ def test_a_folder_named_like_a_builtin_does_not_hide_it(tmp_path, monkeypatch):
     (tmp_path / "mine.toml").mkdir()
     with pytest.raises(ScenarioError, match="is a folder, not a scenario file"):
         scenario_source("mine.toml")
+
+
+def test_a_paper_row_that_cannot_be_computed_says_so_and_costs_nothing():
+    """A rotor the vehicle lacks, and a vehicle too heavy to hover statically
+    (no static limit exists): the rows say "not available", the figures are
+    drawn without the limit line, and the run keeps its results."""
+    rows = '[{quantity="q", paper="p", metric="rotor_off", rotor=7}]'
+    sc = load_scenario("wall-push", ["duration=0.5", f"paper.compare={rows}"])
+    res = phuav.simulate(sc, quiet_warnings=True)
+    no7 = "not available: the vehicle has no rotor 7"
+    assert res.meta["paper"]["compare"][0]["simulation"] == no7
+    # 8 kg: more than the six rotors can hold level (betaX still hovers at 6 kg)
+    sc2 = load_scenario("wall-push", ["duration=0.5", "vehicle.mass=8.0"])
+    res2 = phuav.simulate(sc2, quiet_warnings=True)
+    got = {r["quantity"]: r["simulation"] for r in res2.meta["paper"]["compare"]}
+    assert got["largest push of the vehicle (level hover)"].startswith("not available: ")
+    fig = plotting.plot_fig5(res2)
+    assert not any(line.get_label().startswith("static limit") for line in fig.axes[0].get_lines())
+
+
+def test_the_limit_rows_say_which_limit_binds():
+    """A 4 kg betaX pushes until rotors 3 and 6 reach full thrust, not idle."""
+    sc = load_scenario("wall-push", ["duration=0.5", "vehicle.mass=4.0"])
+    got = {r["quantity"]: r["simulation"] for r in paper.compare(
+        phuav.simulate(sc, quiet_warnings=True), sc)}  # fmt: skip
+    assert got["largest push of the vehicle (level hover)"].endswith("rotors 3, 6 at full thrust")

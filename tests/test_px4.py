@@ -110,6 +110,21 @@ def test_setpoint_scale_of_an_upright_quad_is_the_share_of_full_thrust():
     assert (sc * W)[5] == pytest.approx(-lam / ct)
 
 
+def test_setpoint_scale_counts_only_the_rotors_that_act_on_roll():
+    """A "+" quad (arms on the body axes, upright): rotors 1, 2 on x do not act on
+    roll, so PX4 counts m = 2 roll entries, ±1/(2 CT d) each: s_roll =
+    sqrt((2/(2 CT d)²) / (2/2)) = 1/(√2 CT d) (older PX4, n/2: 1/(2 CT d))."""
+    ct, km, d = 6.5, 0.05, 0.2
+    E = np.zeros((6, 4))
+    for i, ((x, y), sg) in enumerate(zip([(d, 0), (-d, 0), (0, d), (0, -d)], [1, 1, -1, -1])):
+        a = np.array([0.0, 0.0, -1.0])
+        E[:3, i] = ct * np.cross([x, y, 0.0], a) - ct * km * sg * a
+        E[3:, i] = ct * a
+    sc = setpoint_scale(E)
+    assert sc[0] == pytest.approx(1.0 / (math.sqrt(2.0) * ct * d))
+    assert sc[3] == sc[4] == sc[5] == pytest.approx(1.0 / (4.0 * ct))  # x, y take z's
+
+
 def test_setpoints_allocated_by_px4_give_phuavs_thrusts():
     """The normalised setpoints of a wrench, through PX4's normalised mix
     (pinv(E) with its columns ÷ s), give the motor commands λ/CT of phuav's M⁺W."""

@@ -69,13 +69,22 @@ def _mean_roll(df, res, sc, c):
     return f"{d['roll'].mean():.2f}° mean (largest horizontal drift {drift:.3f} m)"
 
 
+def describe_binding(lim) -> str:
+    """'rotors 2, 5 at idle' / 'rotors 3, 6 at full thrust': which limit binds."""
+    parts = []
+    for side, words in (("lower", "at idle"), ("upper", "at full thrust")):
+        ks = [str(k) for k, s in lim.binding if s == side]
+        if ks:
+            parts.append(f"rotor{'s' if len(ks) > 1 else ''} {', '.join(ks)} {words}")
+    return " and ".join(parts) or "no rotor binds"
+
+
 def _static_push(df, res, sc, c):
     from phuav.app.schema import build_vehicle
     from phuav.control.limits import max_push_force
 
     lim = max_push_force(build_vehicle(sc))
-    rotors = ", ".join(str(r) for r, _ in lim.binding)
-    return f"{lim.value:.2f} N (static analysis), rotors {rotors} at idle"
+    return f"{lim.value:.2f} N (static analysis), {describe_binding(lim)}"
 
 
 def _static_roll(df, res, sc, c):
@@ -83,8 +92,7 @@ def _static_roll(df, res, sc, c):
     from phuav.control.limits import max_hover_roll
 
     lim = max_hover_roll(build_vehicle(sc))
-    rotors = ", ".join(str(r) for r, _ in lim.binding)
-    return f"{np.degrees(lim.value):.1f}° (static analysis), rotors {rotors} at idle"
+    return f"{np.degrees(lim.value):.1f}° (static analysis), {describe_binding(lim)}"
 
 
 def _hcl_rise(df, res, sc, c):
@@ -133,8 +141,13 @@ def compare(result, sc) -> list[dict]:
     for c in sc.paper.compare:
         if c.after is not None and t_end < c.after:  # --duration cut the run short
             sim = f"not reached: the log ends at t = {t_end:g} s, before {c.after:g} s"
+        elif c.rotor is not None and c.rotor > int(result.meta.get("n_rotors", 6)):
+            sim = f"not available: the vehicle has no rotor {c.rotor}"
         else:
-            sim = METRICS[c.metric](df, result, sc, c)
+            try:  # a row that cannot be computed must not cost the run its results
+                sim = METRICS[c.metric](df, result, sc, c)
+            except (ValueError, KeyError, ArithmeticError) as e:
+                sim = f"not available: {str(e).splitlines()[0] if str(e) else type(e).__name__}"
         rows.append({"quantity": c.quantity, "paper": c.paper, "simulation": sim})
     return rows
 

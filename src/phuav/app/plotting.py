@@ -86,6 +86,17 @@ def _pwm(ax, df, n):
     ax.grid(alpha=0.3)
 
 
+def _static(limit, sc):
+    """A static limit of the scenario's vehicle, or None when it has none (a
+    vehicle that cannot hover statically): the figure is drawn without it."""
+    from phuav.app.schema import build_vehicle
+
+    try:
+        return limit(build_vehicle(sc))
+    except ValueError:
+        return None
+
+
 def _scenario(result):
     """The run's validated scenario, or None (a Result built in Python)."""
     sc = result.meta.get("scenario")
@@ -169,14 +180,16 @@ def plot_fig5(result, vehicle: int = 0):
     a1.plot(df["t"], df["force_normal"], lw=0.7, color="k", label="contact force (true)")
     a1.set_ylabel("Normal force [N]")
     sc = _scenario(result)
+    lim = None
     if sc is not None:
-        from phuav.app.schema import build_vehicle
         from phuav.control.limits import max_push_force
 
-        lim = max_push_force(build_vehicle(sc))
-        rotors = ", ".join(str(r) for r, _ in lim.binding)
+        lim = _static(max_push_force, sc)
+    if lim is not None:
+        from phuav.app.paper import describe_binding
+
         a1.axhline(lim.value, color="tab:red", ls=":", lw=1.1,
-                   label=f"static limit {lim.value:.2f} N (rotors {rotors} at idle)")  # fmt: skip
+                   label=f"static limit {lim.value:.2f} N ({describe_binding(lim)})")  # fmt: skip
     _pwm(a2, df, n)
     _idle_strip(a3, df, n)
     a3.set_xlabel("Time [s]")
@@ -209,15 +222,17 @@ def plot_fig7(result, vehicle: int = 0):
     a2.plot(df["t"], df["roll"], color="k", lw=1.2, label="roll")
     a2.plot(df["t"], df["roll_d"], color="k", lw=0.8, ls="--", label="roll set-point")
     sc = _scenario(result)
+    lim = None
     if sc is not None:
-        from phuav.app.schema import build_vehicle
         from phuav.control.limits import max_hover_roll
 
-        lim = max_hover_roll(build_vehicle(sc))
-        rotors = ", ".join(str(r) for r, _ in lim.binding)
+        lim = _static(max_hover_roll, sc)
+    if lim is not None:
+        from phuav.app.paper import describe_binding
+
         deg = np.degrees(lim.value)
         a2.axhline(deg, color="tab:red", ls=":", lw=1.1,
-                   label=f"static limit {deg:.1f}° (rotors {rotors} at idle)")  # fmt: skip
+                   label=f"static limit {deg:.1f}° ({describe_binding(lim)})")  # fmt: skip
         a2.set_ylim(top=max(a2.get_ylim()[1], deg + 3.0))
     a2.set_ylabel("Roll [deg]")
     a2.grid(alpha=0.3)

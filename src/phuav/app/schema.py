@@ -24,6 +24,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    Strict,
     ValidationError,
     field_validator,
     model_validator,
@@ -42,7 +43,13 @@ __all__ = [
     "build",
 ]
 
-Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+#: Numbers as the scenario takes them: a float (an integer is one too) but never
+#: a boolean; integers and booleans strictly themselves.  Containers stay lax, so
+#: the Python API may pass tuples where TOML has arrays.
+Num = Annotated[float, Strict()]
+Int = Annotated[int, Strict()]
+Bool = Annotated[bool, Strict()]
+Vec3 = Annotated[list[Num], Field(min_length=3, max_length=3)]
 
 
 class ScenarioError(ValueError):
@@ -56,10 +63,9 @@ MAX_GAIN = 1.0e6  # |entry| of K_t (N/m), K_o (N m/rad), K_d
 
 
 class _Model(BaseModel):
-    # strict: a boolean is not a number (TOML's integers still are floats);
-    # no NaN or Inf anywhere (_explain gives NaN its own message)
+    # no NaN or Inf anywhere (_explain gives NaN its own message); strict scalars: Num
     model_config = ConfigDict(
-        extra="forbid", frozen=False, validate_assignment=True, strict=True, allow_inf_nan=False
+        extra="forbid", frozen=False, validate_assignment=True, allow_inf_nan=False
     )
 
 
@@ -67,24 +73,20 @@ class VehicleCfg(_Model):
     """The vehicle (docs/model.md §2); defaults are the paper's betaX (:mod:`phuav.model.betax`)."""
 
     preset: Literal["betax"] = Field("betax", description="vehicle family")
-    mass: float = Field(BETAX["mass"], gt=0, le=1.0e4, description="kg")
-    J: list[float] = Field(
-        list(BETAX["J"]), description="kg m^2: diagonal (3) or row-major 3x3 (9)"
-    )
-    L: float = Field(BETAX["L"], gt=0, le=100.0, description="m, arm length")
-    alpha_deg: float = Field(BETAX["alpha_deg"], gt=0, lt=90, description="deg, cant angle α*")
-    drag_ratio: float = Field(
+    mass: Num = Field(BETAX["mass"], gt=0, le=1.0e4, description="kg")
+    J: list[Num] = Field(list(BETAX["J"]), description="kg m^2: diagonal (3) or row-major 3x3 (9)")
+    L: Num = Field(BETAX["L"], gt=0, le=100.0, description="m, arm length")
+    alpha_deg: Num = Field(BETAX["alpha_deg"], gt=0, lt=90, description="deg, cant angle α*")
+    drag_ratio: Num = Field(
         BETAX["drag_ratio"], ge=0, le=1.0, description="m, drag-to-thrust ratio γ"
     )
-    k_f: float = Field(BETAX["k_f"], gt=0, le=1.0, description="N/(rad/s)^2, thrust constant")
-    omega_max: float = Field(
-        BETAX["omega_max"], gt=0, le=1.0e5, description="rad/s, top rotor speed"
-    )
-    thrust_min: float | None = Field(
+    k_f: Num = Field(BETAX["k_f"], gt=0, le=1.0, description="N/(rad/s)^2, thrust constant")
+    omega_max: Num = Field(BETAX["omega_max"], gt=0, le=1.0e5, description="rad/s, top rotor speed")
+    thrust_min: Num | None = Field(
         None, ge=0, description="N, idle thrust (default: phuav.model.betax.IDLE_THRUST)"
     )
-    tau_m: float = Field(BETAX["tau_m"], ge=0, le=10.0, description="s, motor time constant")
-    ee_control_point: float = Field(
+    tau_m: Num = Field(BETAX["tau_m"], ge=0, le=10.0, description="s, motor time constant")
+    ee_control_point: Num = Field(
         BETAX["ee_control_point"], description="m, end-effector tip along body +x"
     )
     com_offset: Vec3 = Field(
@@ -118,25 +120,25 @@ class TankCfg(_Model):
     hoard energy and release it at once (a contact loss).
     """
 
-    enabled: bool = Field(
+    enabled: Bool = Field(
         False, description="route the controller's non-passive power through the tank"
     )
-    initial: float = Field(5.0, gt=0, description="J, tank energy at t = 0")
-    min: float = Field(0.1, gt=0, description="J, lowest tank energy (T_min > 0)")
-    max: float = Field(10.0, gt=0, description="J, highest tank energy (more is spilled)")
+    initial: Num = Field(5.0, gt=0, description="J, tank energy at t = 0")
+    min: Num = Field(0.1, gt=0, description="J, lowest tank energy (T_min > 0)")
+    max: Num = Field(10.0, gt=0, description="J, highest tank energy (more is spilled)")
 
 
 class ControllerCfg(_Model):
     """EB-PBC gains (Section VII: the paper's values are the defaults)."""
 
     type: Literal["ebpbc"] = Field("ebpbc", description="controller")
-    K_t: list[float] = Field([12.0, 12.0, 12.0], description="N/m: diagonal (3) or 3x3 (9)")
-    K_o: list[float] = Field([0.8, 0.8, 0.5], description="N m/rad: diagonal (3) or 3x3 (9)")
-    K_d: list[float] = Field(
+    K_t: list[Num] = Field([12.0, 12.0, 12.0], description="N/m: diagonal (3) or 3x3 (9)")
+    K_o: list[Num] = Field([0.8, 0.8, 0.5], description="N m/rad: diagonal (3) or 3x3 (9)")
+    K_d: list[Num] = Field(
         [3.6, 3.5, 2.1, 7.0, 7.0, 7.0],
         description="diagonal (6) or 6x6 (36): N m s/rad first, then N s/m",
     )
-    mass: float | None = Field(
+    mass: Num | None = Field(
         None, gt=0, description="kg, for gravity compensation (default: vehicle's)"
     )
     center_of_stiffness: Literal["body", "tip"] = Field(
@@ -148,21 +150,21 @@ class ControllerCfg(_Model):
 class InitialCfg(_Model):
     position: Vec3 = Field([0.0, 0.0, 0.0], description="m, CoM in Ψ_I")
     rpy_deg: Vec3 = Field([0.0, 0.0, 0.0], description="deg, ZYX roll, pitch, yaw")
-    twist: list[float] = Field(
+    twist: list[Num] = Field(
         [0.0] * 6, min_length=6, max_length=6, description="body twist (ω rad/s, v m/s)"
     )
 
 
 class KeyframeCfg(_Model):
-    t: float = Field(ge=0, description="s")
+    t: Num = Field(ge=0, description="s")
     position: Vec3 = Field(description="m, desired position of Ψ_CS")
     rpy_deg: Vec3 = Field([0.0, 0.0, 0.0], description="deg, desired ZYX angles")
-    K_t: list[float] | None = Field(
+    K_t: list[Num] | None = Field(
         None,
         description="N/m, stiffness from this time on, diagonal (3) or 3x3 (9); "
         "linear between the keyframes that set it (variable stiffness, paid by the tank)",
     )
-    K_o: list[float] | None = Field(
+    K_o: list[Num] | None = Field(
         None, description="N m/rad, as K_t for the orientational stiffness"
     )
 
@@ -177,24 +179,24 @@ class ReferenceCfg(_Model):
 
 
 class SensorCfg(_Model):
-    noise_std: float = Field(0.02, ge=0, description="N, white noise on each force axis")
-    bias: float = Field(0.0, description="N, offset on each force axis")
-    torque_noise_std: float = Field(0.0005, ge=0, description="N m, noise on each torque axis")
-    torque_bias: float = Field(0.0, description="N m, offset on each torque axis")
-    cutoff_hz: float = Field(0.0, ge=0, description="Hz, first-order low-pass; 0 = unfiltered")
+    noise_std: Num = Field(0.02, ge=0, description="N, white noise on each force axis")
+    bias: Num = Field(0.0, description="N, offset on each force axis")
+    torque_noise_std: Num = Field(0.0005, ge=0, description="N m, noise on each torque axis")
+    torque_bias: Num = Field(0.0, description="N m, offset on each torque axis")
+    cutoff_hz: Num = Field(0.0, ge=0, description="Hz, first-order low-pass; 0 = unfiltered")
 
 
 class WallCfg(_Model):
     point: Vec3 = Field([1.0, 0.0, 0.0], description="m, a point of the wall plane")
     normal: Vec3 = Field([-1.0, 0.0, 0.0], description="unit normal, out of the wall")
-    stiffness: float = Field(1.0e4, gt=0, le=1.0e9, description="N/m")
-    damping: float = Field(
+    stiffness: Num = Field(1.0e4, gt=0, le=1.0e9, description="N/m")
+    damping: Num = Field(
         1.0e5, ge=0, le=1.0e10, description="N s/m^2, Hunt-Crossley: F = k d + c d ḋ"
     )
-    friction: float = Field(0.3, ge=0, le=10.0, description="Coulomb coefficient")
-    friction_eps: float = Field(1.0e-2, gt=0, description="m/s, friction regularisation")
+    friction: Num = Field(0.3, ge=0, le=10.0, description="Coulomb coefficient")
+    friction_eps: Num = Field(1.0e-2, gt=0, description="m/s, friction regularisation")
     sensor: SensorCfg = Field(default_factory=SensorCfg)
-    until: float | None = Field(
+    until: Num | None = Field(
         None,
         gt=0,
         description="s, the wall is withdrawn at this time (a contact loss); default: never",
@@ -203,10 +205,10 @@ class WallCfg(_Model):
 
 class WindCfg(_Model):
     mean: Vec3 = Field([0.0, 0.0, 0.0], description="m/s, in Ψ_I")
-    gust_std: float = Field(0.0, ge=0, description="m/s per axis")
-    correlation_time: float = Field(2.0, gt=0, description="s")
-    drag_linear: float = Field(0.0, ge=0, description="N s/m")
-    drag_quadratic: float = Field(0.06, ge=0, description="N s^2/m^2")
+    gust_std: Num = Field(0.0, ge=0, description="m/s per axis")
+    correlation_time: Num = Field(2.0, gt=0, description="s")
+    drag_linear: Num = Field(0.0, ge=0, description="N s/m")
+    drag_quadratic: Num = Field(0.06, ge=0, description="N s^2/m^2")
 
 
 class EnvironmentCfg(_Model):
@@ -215,16 +217,16 @@ class EnvironmentCfg(_Model):
 
 
 class SensingCfg(_Model):
-    position_noise: float = Field(0.0, ge=0, description="m")
-    attitude_noise: float = Field(0.0, ge=0, description="rad")
-    gyro_noise: float = Field(0.0, ge=0, description="rad/s")
-    velocity_noise: float = Field(0.0, ge=0, description="m/s")
-    latency: float = Field(0.0, ge=0, le=MAX_LATENCY, description="s")
+    position_noise: Num = Field(0.0, ge=0, description="m")
+    attitude_noise: Num = Field(0.0, ge=0, description="rad")
+    gyro_noise: Num = Field(0.0, ge=0, description="rad/s")
+    velocity_noise: Num = Field(0.0, ge=0, description="m/s")
+    latency: Num = Field(0.0, ge=0, le=MAX_LATENCY, description="s")
 
 
 class TimingCfg(_Model):
-    physics_dt: float = Field(1.0e-3, gt=0, le=0.1, description="s")
-    control_rate: float = Field(100.0, gt=0, le=1.0e4, description="Hz")
+    physics_dt: Num = Field(1.0e-3, gt=0, le=0.1, description="s")
+    control_rate: Num = Field(100.0, gt=0, le=1.0e4, description="Hz")
 
 
 class CompareCfg(_Model):
@@ -233,8 +235,8 @@ class CompareCfg(_Model):
     quantity: str = Field(description="what is compared, in words")
     paper: str = Field(description="the paper's value, as the paper states it")
     metric: str = Field(description="the run's value: a metric of phuav.app.paper.METRICS")
-    after: float | None = Field(None, ge=0, description="s, only the log from this time on")
-    rotor: int | None = Field(None, ge=1, description="rotor number, for 'rotor_off'")
+    after: Num | None = Field(None, ge=0, description="s, only the log from this time on")
+    rotor: Int | None = Field(None, ge=1, description="rotor number, for 'rotor_off'")
 
     @model_validator(mode="after")
     def _known(self):
@@ -263,9 +265,9 @@ class Scenario(_Model):
 
     name: str = Field("custom", description="scenario name (output folder out/NAME)")
     description: str = Field("", description="one line shown by `phuav list`")
-    duration: float = Field(20.0, gt=0, le=MAX_DURATION, description="s")
-    seed: int = Field(0, ge=0, description="seeds every random stream (gusts, sensor noise)")
-    ideal: bool = Field(False, description="continuous control law, no motor lag, no limits")
+    duration: Num = Field(20.0, gt=0, le=MAX_DURATION, description="s")
+    seed: Int = Field(0, ge=0, description="seeds every random stream (gusts, sensor noise)")
+    ideal: Bool = Field(False, description="continuous control law, no motor lag, no limits")
     vehicle: VehicleCfg = Field(default_factory=VehicleCfg)
     controller: ControllerCfg = Field(default_factory=ControllerCfg)
     initial: InitialCfg = Field(default_factory=InitialCfg)

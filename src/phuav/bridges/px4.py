@@ -23,9 +23,9 @@ The conventions are PX4's own, read from its source (control_allocator:
 * **Setpoints.**  PX4's allocator takes *normalised* torque and thrust
   setpoints (``VehicleTorqueSetpoint.xyz``, ``VehicleThrustSetpoint.xyz``,
   FRD, in [−1, 1]).  With ``mix = pinv(E)`` it scales the columns of ``mix``
-  by ``s``: roll and pitch by ``sqrt(max(|mix₀|², |mix₁|²) / (n / 2))``, yaw by
-  ``max(mix₂)``, the three thrust axes by the mean over rotors of the norm of
-  ``mix``'s thrust block; so the normalised setpoint of a physical wrench W
+  by ``s`` (:func:`setpoint_scale`: roll and pitch by their column's norm over
+  half its non-zero entries, yaw by its largest entry, each thrust axis by the
+  mean of its non-zero entries); so the normalised setpoint of a physical wrench W
   (FRD, N m and N) is ``s ⊙ W`` and the motor command is ``pinv(E) W``.
   ``ActuatorMotors.control[i]`` is that command, thrust / CT.
 
@@ -122,17 +122,28 @@ def effectiveness_frd(params: dict) -> np.ndarray:
 
 
 def setpoint_scale(E: np.ndarray) -> np.ndarray:
-    """PX4's normalisation ``s`` (6,) of the allocation (``updateControlAllocationMatrixScale``,
-    roll, pitch and yaw normalised): the normalised setpoint is ``s ⊙ W``."""
+    """PX4's normalisation ``s`` (6,) of the allocation (current PX4's
+    ``ControlAllocationPseudoInverse::updateControlAllocationMatrixScale``, roll,
+    pitch and yaw normalised): the normalised setpoint is ``s ⊙ W``.
+
+    Roll and pitch: ``sqrt(‖mix_j‖² / (m_j / 2))`` with ``m_j`` the rotors whose
+    entry of column j exceeds 1e-3, the larger of the two for both; yaw: the
+    largest entry of its column; each thrust axis: the mean of its non-zero
+    entries' magnitudes (an axis no rotor acts on takes z's).  Older PX4
+    releases divided by n/2 and used one thrust scale for the three axes."""
     mix = np.linalg.pinv(E)
-    n = E.shape[1]
     s = np.ones(6)
-    s[0] = s[1] = np.sqrt(max(mix[:, 0] @ mix[:, 0], mix[:, 1] @ mix[:, 1]) / (n / 2.0))
+    rp = []
+    for j in (0, 1):
+        m = int(np.sum(np.abs(mix[:, j]) > 1e-3))
+        rp.append(np.sqrt(mix[:, j] @ mix[:, j] / (m / 2.0)) if m else 1.0)
+    s[0] = s[1] = max(rp)
     s[2] = mix[:, 2].max()
-    norms = np.linalg.norm(mix[:, 3:6], axis=1)
-    nz = norms > np.finfo(np.float32).eps
-    if nz.any():
-        s[3:] = norms.sum() / nz.sum()
+    eps = np.finfo(np.float32).eps
+    for j in (5, 4, 3):  # z first: x and y fall back on it
+        a = np.abs(mix[:, j])
+        nz = int(np.sum(a > eps))
+        s[j] = a.sum() / nz if nz else s[5]
     return s
 
 

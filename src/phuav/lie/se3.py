@@ -455,7 +455,7 @@ def _on_so3(R, name: str):
     if np.any(err > ROTATION_TOL):
         raise ValueError(
             f"{name} is not a rotation: ‖RᵀR − I‖_F = {np.max(err):.3g} > {ROTATION_TOL:g}; "
-            "re-orthonormalise it (e.g. phuav.se3.so3_exp(so3_log(R)) of a nearby rotation)"
+            "project it onto SO(3) first (e.g. U Vᵀ of its SVD R = U S Vᵀ)"
         )
     if np.any(np.linalg.det(R) < 0):
         raise ValueError(f"{name} has det R = −1 (a reflection), not a rotation")
@@ -562,7 +562,7 @@ def check_pose(H, name: str = "H", tol: float = ROTATION_TOL) -> np.ndarray:
     if np.any(err > tol):
         raise ValueError(
             f"{name}: rotation part is not on SO(3): ‖RᵀR − I‖_F = {np.max(err):.3g} "
-            f"> {tol:g}; re-orthonormalise it (e.g. phuav.se3.so3_exp(so3_log(R)))"
+            f"> {tol:g}; project it onto SO(3) first (e.g. U Vᵀ of its SVD R = U S Vᵀ)"
         )
     det = np.linalg.det(H[..., :3, :3])
     if np.any(det < 0):

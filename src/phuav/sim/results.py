@@ -396,6 +396,9 @@ class Result:
             )
             (tmp / "metadata.json").write_text(json.dumps(meta, indent=2, default=_json_default))
             (d / "metadata.json").unlink(missing_ok=True)
+            for name in ("log.parquet", "log.mat"):  # a previous run's, not rewritten now
+                if not (tmp / name).exists():
+                    (d / name).unlink(missing_ok=True)
             for p in sorted(tmp.iterdir(), key=lambda p: p.name == "metadata.json"):
                 os.replace(p, d / p.name)
         finally:

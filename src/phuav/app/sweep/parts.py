@@ -112,7 +112,9 @@ def _read_parts(parts: Path, n: int, sweep: str = ""):
             warnings.warn(f"ignoring unreadable part {p}: {e}", stacklevel=3)
             continue
         meta = table.schema.metadata or {}
-        if sweep and meta.get(b"phuav_sweep", b"").decode() != sweep:
+        # a part written before parts carried a fingerprint: sweep.json vouches for it
+        tag = meta.get(b"phuav_sweep")
+        if sweep and tag is not None and tag.decode() != sweep:
             warnings.warn(f"ignoring part {p}: it belongs to another sweep; its runs run again",
                           stacklevel=3)  # fmt: skip
             continue

@@ -240,6 +240,8 @@ def _path_of(key: str) -> str:
 def _leaf_type(ann) -> str:
     """'float', 'int', 'bool', 'str', 'vector' (list of numbers) or 'other'."""
     origin = typing.get_origin(ann)
+    if origin is typing.Annotated:  # the schema's strict numbers (schema.Num, Int, Bool)
+        return _leaf_type(typing.get_args(ann)[0])
     if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(ann) if a is not type(None)]
         return _leaf_type(args[0]) if len(args) == 1 else "other"
@@ -247,7 +249,7 @@ def _leaf_type(ann) -> str:
         return "str"
     if origin is list:
         (arg,) = typing.get_args(ann) or (None,)
-        return "vector" if arg in (float, int) else "other"
+        return "vector" if _leaf_type(arg) in ("float", "int") else "other"
     if ann is bool:
         return "bool"
     if ann is int:
