@@ -138,6 +138,14 @@ def test_export_of_a_run_folder(run, tmp_path):
     assert again.returncode == 2 and "exists" in again.stderr
     empty = cli("export", str(tmp_path))
     assert empty.returncode == 2 and "no log.csv and metadata.json" in empty.stderr
+    import shutil
+
+    mixed = tmp_path / "mixed"
+    shutil.copytree(run, mixed, ignore=shutil.ignore_patterns("bag"))
+    with open(mixed / "log.csv", "a") as f:
+        f.write("1,2,3\n")  # a log that is not the one its metadata.json was written with
+    bad = cli("export", str(mixed), "--out", str(tmp_path / "c"))
+    assert bad.returncode == 2 and "does not belong to this metadata.json" in bad.stderr
 
 
 def test_without_the_ros_extra_one_line_names_it(monkeypatch, tmp_path):

@@ -279,6 +279,9 @@ def _export(args) -> int:
 
     out = Path(args.out) if args.out else d / "bag"
     m = json.loads(meta.read_text())
+    from phuav.sim.results import check_files
+
+    check_files(d, m)  # a bag only from a log that belongs to its metadata
     write_mcap(pd.read_csv(log), m, out, every=args.every)
     files = sorted(out.glob("*.mcap"))
     print(f"wrote {out} (rosbag2 in MCAP storage; open {files[0] if files else out} in Foxglove)")

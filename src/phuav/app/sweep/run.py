@@ -291,9 +291,10 @@ def _run_locked(out, identity, job, n, dists, workers, chunk, scheduler, base, b
 
 @contextlib.contextmanager
 def _one_sweep_at_a_time(out: Path):
-    """Hold ``out/.sweep.lock`` (an OS file lock, released if the process dies) for
-    the sweep: a second sweep into the same folder is refused, in one line,
-    instead of mixing its rows into the first one's."""
+    """Hold ``out/.sweep.lock`` (a POSIX record lock, ``lockf``: released when the
+    process dies and, unlike ``flock``, not inherited by forked workers, so an
+    orphaned worker cannot keep it) for the sweep: a second sweep into the same
+    folder is refused, in one line, instead of mixing its rows into the first one's."""
     try:
         import fcntl
     except ImportError:  # pragma: no cover - not POSIX: no lock
@@ -302,7 +303,7 @@ def _one_sweep_at_a_time(out: Path):
     f = open(out / ".sweep.lock", "a+")
     try:
         try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.lockf(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             f.seek(0)
             who = f.read().strip() or "another process"
