@@ -197,17 +197,16 @@ class _Mp4:
 
 # ------------------------------------------------------------------ pieces
 def _model_of(result):
-    """The run's betaX geometry (from its scenario), else the default betaX."""
+    """The run's vehicle (from its scenario: arm length, cant angle, tip and CoM
+    offset), else the default betaX."""
+    from phuav.app.plotting import scenario_of
+    from phuav.app.schema import build_vehicle
     from phuav.model.vehicle import Hexarotor
 
-    cfg = ((result.meta or {}).get("scenario") or {}).get("vehicle") or {}
-    keys = ("L", "alpha_deg", "ee_control_point", "com_offset")
-    geometry = {k: cfg[k] for k in keys if cfg.get(k) is not None}
-    if "com_offset" in geometry:
-        geometry["com_offset"] = tuple(geometry["com_offset"])
     try:
-        return Hexarotor.betax(**geometry)
-    except (TypeError, ValueError):
+        sc = scenario_of(result)
+        return Hexarotor.betax() if sc is None else build_vehicle(sc)
+    except ValueError:  # a scenario that no longer validates: draw the default
         return Hexarotor.betax()
 
 

@@ -97,7 +97,7 @@ def _static(limit, sc):
         return None
 
 
-def _scenario(result):
+def scenario_of(result):
     """The run's validated scenario, or None (a Result built in Python)."""
     sc = result.meta.get("scenario")
     if not sc:
@@ -109,7 +109,7 @@ def _scenario(result):
 
 def _last_move(result):
     """Time (s) at which the set-point comes to rest for good, or None."""
-    sc = _scenario(result)
+    sc = scenario_of(result)
     if sc is None or len(sc.reference.keyframes) < 2:
         return None
     k = sc.reference.keyframes
@@ -179,7 +179,7 @@ def plot_fig5(result, vehicle: int = 0):
     a1.plot(df["t"], df["force_measured"], lw=3.0, color="#6baed6", label="F/T sensor (measured)")
     a1.plot(df["t"], df["force_normal"], lw=0.7, color="k", label="contact force (true)")
     a1.set_ylabel("Normal force [N]")
-    sc = _scenario(result)
+    sc = scenario_of(result)
     lim = None
     if sc is not None:
         from phuav.control.limits import max_push_force
@@ -221,7 +221,7 @@ def plot_fig7(result, vehicle: int = 0):
     _idle_strip(a0, df, n)
     a2.plot(df["t"], df["roll"], color="k", lw=1.2, label="roll")
     a2.plot(df["t"], df["roll_d"], color="k", lw=0.8, ls="--", label="roll set-point")
-    sc = _scenario(result)
+    sc = scenario_of(result)
     lim = None
     if sc is not None:
         from phuav.control.limits import max_hover_roll
@@ -250,7 +250,7 @@ def plot_fig7(result, vehicle: int = 0):
 
 def _cs_name(result) -> str:
     """What the x_cs columns are, in words: the centre of stiffness Ψ_CS."""
-    sc = _scenario(result)
+    sc = scenario_of(result)
     if sc is not None and sc.controller.center_of_stiffness == "tip":
         return "Tool-tip"
     if sc is not None:

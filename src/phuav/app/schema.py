@@ -463,6 +463,7 @@ def load_scenario(name_or_path: str | Path, overrides=None, **kw) -> Scenario:
     except ValidationError as e:
         raise _explain(e, src) from None
     _check_gains(sc, src)
+    _check_consistency(sc, src)
     return sc
 
 
@@ -500,7 +501,6 @@ def _check_gains(sc: Scenario, src: str):
             require_positive_definite(label, M)
     except ValueError as e:
         raise ScenarioError(f"{src}: {e}") from None
-    _check_consistency(sc, src)
     t = c.tank
     if not t.min <= t.initial <= t.max:
         raise ScenarioError(

@@ -451,14 +451,20 @@ def _on_so3(R, name: str):
     wrong answer for anything else (so3_log(2 I) would be zero)."""
     if not np.all(np.isfinite(R)):
         raise ValueError(f"{name} contains NaN or Inf")
+    _require_rotation(R, name, ROTATION_TOL, "is not a rotation")
+
+
+def _require_rotation(R, what: str, tol: float, off: str) -> None:
+    """The SO(3) test of :func:`_on_so3` and :func:`check_pose`: ‖RᵀR − I‖_F ≤ tol
+    and det R > 0, else ``ValueError`` "WHAT OFF: ‖RᵀR − I‖_F = …" naming the fix."""
     err = rotation_error(R)
-    if np.any(err > ROTATION_TOL):
+    if np.any(err > tol):
         raise ValueError(
-            f"{name} is not a rotation: ‖RᵀR − I‖_F = {np.max(err):.3g} > {ROTATION_TOL:g}; "
+            f"{what} {off}: ‖RᵀR − I‖_F = {np.max(err):.3g} > {tol:g}; "
             "project it onto SO(3) first (e.g. U Vᵀ of its SVD R = U S Vᵀ)"
         )
     if np.any(np.linalg.det(R) < 0):
-        raise ValueError(f"{name} has det R = −1 (a reflection), not a rotation")
+        raise ValueError(f"{what} has det R = −1 (a reflection), not a rotation")
 
 
 def so3_log(R) -> np.ndarray:
@@ -558,15 +564,7 @@ def check_pose(H, name: str = "H", tol: float = ROTATION_TOL) -> np.ndarray:
     H = _as_float(H, name, (4, 4))
     if not np.all(np.isfinite(H)):
         raise ValueError(f"{name} contains NaN or Inf")
-    err = rotation_error(H[..., :3, :3])
-    if np.any(err > tol):
-        raise ValueError(
-            f"{name}: rotation part is not on SO(3): ‖RᵀR − I‖_F = {np.max(err):.3g} "
-            f"> {tol:g}; project it onto SO(3) first (e.g. U Vᵀ of its SVD R = U S Vᵀ)"
-        )
-    det = np.linalg.det(H[..., :3, :3])
-    if np.any(det < 0):
-        raise ValueError(f"{name}: rotation part has det R = −1 (a reflection), not a rotation")
+    _require_rotation(H[..., :3, :3], f"{name}: rotation part", tol, "is not on SO(3)")
     last = H[..., 3, :]
     if np.any(np.abs(last - np.array([0.0, 0.0, 0.0, 1.0])) > tol):
         raise ValueError(f"{name}: last row must be [0, 0, 0, 1]; got {last.reshape(-1, 4)[0]}")
