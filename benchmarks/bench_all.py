@@ -21,7 +21,14 @@ machine it ran on (and writes it to ``benchmarks/RESULTS.md``):
    each after one warm-up run and with Python's bytecode cache on (any
    ``PYTHONDONTWRITEBYTECODE`` is removed from both processes' environment);
 5. sweep throughput: runs/s of ``run_sweep("free-flight", ...)`` with 2 local worker
-   processes and on a loopback Dask ``LocalCluster`` with 2 single-threaded workers.
+   processes and on a loopback Dask ``LocalCluster`` with 2 single-threaded workers;
+6. the Gymnasium vector environments (``gymnasium.make_vec("phuav/Hover-v0" or
+   "phuav/WallPush-v0", num_envs=1000, action=...)``, both action modes) stepped with
+   random actions (``action_space.sample()``, autoresets included): environment steps/s
+   (one step = one 100 Hz controller tick of one vehicle), the same in physics
+   vehicle-steps/s (10 RKMK4 steps of 1 ms per environment step: the unit of section 2),
+   and the share of the compiled ``Session.step`` in it (timed by a spy during those
+   steps; the column "compiled loop only" is the rate that share alone would give).
 
 Asserts nothing.  Figures are medians of the repeats given in the table, after a warm-up
 (compile or load numba's cache).  Every benchmark scenario (built-in EB-PBC, set-point
@@ -104,6 +111,7 @@ TARGETS = {
     "ratio": 10.0,  # x faster than RotorPy, whole process
     "single": 50_000.0,  # single-vehicle physics steps/s
     "batch10k": 2.0e6,  # vehicle-steps/s at N = 10,000
+    "gym": 1.0e6,  # vehicle-steps/s of the Gymnasium vector form at N = 1000
 }
 
 
@@ -268,7 +276,7 @@ class Bench:
         self.rows.append([sec, what, case, result, loop, details, repeats])
 
     def section(self, sec, title, fn):
-        log(f"[{sec}/5] {title} ...")
+        log(f"[{sec}/6] {title} ...")
         a = cpu_sample()
         try:
             fn()
@@ -600,6 +608,63 @@ class Bench:
                 f"median of {reps}",
             )
 
+    # -------------------------------------------------------------- 6. Gymnasium
+    def gym(self):
+        try:
+            import gymnasium as gym
+
+            import phuav.gym  # noqa: F401
+        except ModuleNotFoundError as e:
+            self.row(6, "Gymnasium vector env", "skipped", "-", details=str(e))
+            return
+        N = 100 if self.quick else 1000
+        n_steps, reps = (20, 1) if self.quick else (100, 5)
+        for env_id in ("phuav/Hover-v0", "phuav/WallPush-v0"):
+            for action in ("wrench", "residual"):
+                envs = gym.make_vec(env_id, num_envs=N, action=action)
+                envs.reset(seed=0)
+                envs.action_space.seed(0)
+                sess = envs.unwrapped.session
+                nsub = envs.unwrapped.task.timing.substeps
+                for _ in range(10):  # warm-up: the compiled loop, the kinds of the arrays
+                    envs.step(envs.action_space.sample())
+                env_t, sess_t, ends = [], [], 0
+                spent = [0.0]
+                real_step = sess.step
+
+                def timed_step(n=1, real_step=real_step, spent=spent):  # a spy: the compiled step
+                    t = time.perf_counter()
+                    real_step(n)
+                    spent[0] += time.perf_counter() - t
+
+                sess.step = timed_step
+                for _ in range(reps):
+                    acts = [envs.action_space.sample() for _ in range(n_steps)]
+                    spent[0] = 0.0
+                    t0 = time.perf_counter()
+                    for a in acts:
+                        _, _, term, trunc, _ = envs.step(a)
+                        ends += int(term.sum() + trunc.sum())
+                    env_t.append(time.perf_counter() - t0)
+                    sess_t.append(spent[0])
+                envs.close()
+                er = N * n_steps / med(env_t)
+                sr = N * n_steps / med(sess_t)
+                self.fig[f"gym {env_id} {action}"] = er * nsub
+                self.row(
+                    6,
+                    f"Gymnasium vector env, N = {N:,}",
+                    f"{env_id}, action={action}, random actions",
+                    f"{rate(er * nsub, 'veh-steps/s')}",
+                    f"{rate(sr * nsub, 'veh-steps/s')}",
+                    f"{rate(er, 'env-steps/s')} ({1e6 * med(env_t) / n_steps:.0f} us per "
+                    f"step of {N} vehicles; {nsub} physics steps each); inside it the "
+                    f"compiled Session.step {100 * med(sess_t) / med(env_t):.0f} % "
+                    f"({rate(sr, 'env-steps/s')}), observations, rewards, actions and "
+                    f"autoresets the rest; {ends} episode ends in the timed steps",
+                    f"median of {reps} x {n_steps} steps",
+                )
+
     # -------------------------------------------------------------- targets
     def targets(self):
         f = self.fig
@@ -647,6 +712,17 @@ class Bench:
                 "N = 100,000 in 2 GB (record=summary)",
                 f"peak RSS {peak / 2**20:.0f} MiB ({per / 1024:.2f} KiB/vehicle growth)",
                 fits,
+            )
+        gym = {k: v for k, v in f.items() if k.startswith("gym ")}
+        if gym:
+            worst = min(gym, key=gym.get)
+            line(
+                f">= {TARGETS['gym'] / 1e6:g} M vehicle-steps/s, Gymnasium vector form at N = "
+                "1000, random actions",
+                "; ".join(f"{k[4:]} {rate(v, 'veh-steps/s')}" for k, v in gym.items())
+                + " (physics vehicle-steps, 10 per environment step: divide by 10 for "
+                "environment steps/s)",
+                gym[worst] >= TARGETS["gym"],
             )
         return out
 
@@ -728,6 +804,7 @@ def main():
     b.section(3, "memory", b.memory)
     b.section(4, "whole process vs RotorPy", b.cli)
     b.section(5, "sweeps", b.sweeps)
+    b.section(6, "Gymnasium", b.gym)
     total = time.perf_counter() - t0
 
     lines = ["phuav benchmark (benchmarks/bench_all.py)", ""]
@@ -767,7 +844,13 @@ def main():
         body = text.replace("phuav benchmark (benchmarks/bench_all.py)\n\n", "## Machine\n\n", 1)
         body = body.replace("\n| #", "\n## Results\n\n| #", 1)
         body = body.replace("Targets of issue", "## Targets\n\nOf issue", 1)
-        path.write_text(head + body + "\n")
+        # sections written by hand after the generated ones (a before/after study) stay
+        kept = ""
+        if path.exists():
+            old = path.read_text()
+            m = re.search(r"^## (?!Machine$|Results$|Targets$).*$", old, flags=re.M)
+            kept = "\n" + old[m.start() :] if m else ""
+        path.write_text(head + body + "\n" + kept)
         log(f"wrote {path}")
 
 

@@ -97,6 +97,7 @@ NOT_OFFSETS = {
     "MAX_STIFFNESS_KEYFRAMES", "BISECTIONS", "MAX_DELAY_TICKS",  # the tank's table sizes
     "MAX_PRIORITY_ROTORS",  # the priority allocation's stack arrays
     "WARM_KERNELS",  # the CLI's test for a warm numba cache
+    "_ENDLESS",  # a Session's horizon in ticks (none)
 }  # fmt: skip
 
 

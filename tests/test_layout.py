@@ -1,7 +1,8 @@
 """The package's layers import only downwards, so that each can be read (and used) alone.
 
 From low to high: ``phuav._jit`` (and the other private modules at the top of
-the package) < ``lie`` < ``model`` < ``control`` < ``sim`` < ``app``.  A module
+the package) < ``lie`` < ``model`` < ``control`` < ``sim`` < ``bridges`` < ``app``
+(with the public short-name modules at the top, :data:`TOP_LEVEL`).  A module
 may import from its own layer and from lower ones at module level, never from
 a higher one.  An upward import inside a function (run on use, not on import)
 is allowed only when it is listed below with its reason; keep that list short.
@@ -20,6 +21,10 @@ ROOT = Path(phuav.__file__).parent
 #: The layers, from low to high; a private module at the package's top (``phuav._jit``,
 #: ``phuav._layout``...) and the package itself belong to the lowest, "_jit".
 LAYERS = ("_jit", "lie", "model", "control", "sim", "bridges", "app")
+#: Public modules at the package's top: short names users import (``import
+#: phuav.gym``, ``import phuav.px4``), in the top layer (they may load anything).
+TOP_LEVEL = {"phuav.gym": "registers the Gymnasium environments of the built-in scenarios",
+             "phuav.px4": "is phuav.bridges.px4 under its short name"}  # fmt: skip
 
 #: Upward imports inside functions, (importing module, imported module): reason.
 FUNCTION_LEVEL_ALLOWED = {
@@ -42,6 +47,8 @@ def _module_name(path: Path) -> str:
 
 def _layer(module: str) -> int:
     """Index in LAYERS of a phuav module (``phuav.lie.se3`` -> 1)."""
+    if module in TOP_LEVEL:
+        return len(LAYERS) - 1
     parts = module.split(".")
     if len(parts) == 1 or (len(parts) == 2 and parts[1].startswith("_")):
         return 0  # the package itself, phuav._jit, phuav._layout ...
@@ -121,7 +128,8 @@ def test_every_module_belongs_to_a_layer():
     for path in sorted(ROOT.rglob("*.py")):
         module = _module_name(path)
         parts = module.split(".")
-        assert len(parts) == 1 or parts[1] in LAYERS or (len(parts) == 2 and parts[1][0] == "_"), (
+        top = module in TOP_LEVEL or (len(parts) == 2 and parts[1][0] == "_")
+        assert len(parts) == 1 or parts[1] in LAYERS or top, (
             f"{module} is in no layer: put it in a subpackage of {LAYERS[1:]} (or make it a "
             "private module at the package's top, in the lowest layer)"
         )

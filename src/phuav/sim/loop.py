@@ -103,6 +103,7 @@ STATE = Layout(
         ("y", 6, "N m, N", "the wall sensor's (filtered) reading (τ, f)"),
         ("bal0", 1, "J", "closed-loop balance at t = 0"),
         ("balp0", 1, "J", "physical balance at t = 0"),
+        ("k0", 1, "tick", "the tick its run began (0; a Session restarts vehicles)"),
     ],
 )
 S = STATE.idx
@@ -603,7 +604,120 @@ def _end(k, b, noise, bt, pr, fns, gp, lg):
         bt.status[i] = _tick_end(k, i, bt.status[i], v, q, fns, gp, noise[b, :, i], lg)
 
 
+# ------------------------------------------------------------ a Session's drivers
+# A Session (phuav.sim.simulator.Session) stops between a tick's measurement and
+# its law, where its caller acts (a Gymnasium step: the policy sees the tick's
+# estimate, then its action drives the law).  Each vehicle counts its own ticks
+# from S.k0 (the global tick its run began), so that one vehicle can restart
+# while the others go on; a Simulator.run has k0 = 0 for every vehicle.  The
+# cores are the ones above, called in the same order tick by tick.
+
+
+@core
+def _session_vehicle(i, k0, k1, refs, noise, bt, pr, fns, gp, lg):
+    """The law and end of ticks k0 .. k1 − 1 of vehicle i, each followed by
+    the begin of the next tick; ``noise`` holds the rows of ticks k0 .. k1.
+    Returns the vehicle's status."""
+    refs, lg = Refs(borrow(refs.H), borrow(refs.tw)), _borrow_logs(lg)
+    noise, gp = borrow(noise), borrow(gp)
+    ir = i if refs.H.shape[1] > 1 else 0
+    st = bt.status[i]
+    wk = np.empty((K.WK_SIZE, bt.wr.shape[1]))
+    v, q = _one(i, bt, pr, wk)
+    o = int(v.S[S.k0])
+    for k in range(k0, k1):
+        _tick_law(v, q, fns, gp)
+        st = _tick_end(k - o, i, st, v, q, fns, gp, noise[k - k0, :, i], lg)
+        if v.S[S.stop] >= 0:
+            break
+        nz = noise[k + 1 - k0, :, i]
+        _tick_begin(k + 1 - o, refs.H[0, ir], refs.tw[0, ir], v, q, fns, gp, nz)
+    return st
+
+
+@njit(**JIT)
+def _session_block(span, refs, noise, bt, pr, fns, gp, lg):
+    """:func:`_session_vehicle` for the running vehicles span[2] .. span[3] − 1
+    (ticks span[0] .. span[1] − 1); without the GIL, as :func:`_run_block`."""
+    k0, k1, i0, i1 = span
+    for i in range(i0, i1):
+        if bt.S[i, S.stop] >= 0:
+            continue
+        bt.status[i] = _session_vehicle(i, k0, k1, refs, noise, bt, pr, fns, gp, lg)
+
+
+@njit(**JIT)
+def _session_begin(idx, k, refs, noise, bt, pr, fns, gp):
+    """:func:`_tick_begin` of global tick k for vehicles ``idx`` (their own tick
+    k − k0: 0 for a vehicle that starts now); ``noise`` (1, n_kinds, N, 3)."""
+    for i in idx:
+        v, q = _one(i, bt, pr, bt.Yr[i])
+        ir = i if refs.H.shape[1] > 1 else 0
+        kl = k - int(v.S[S.k0])
+        _tick_begin(kl, refs.H[0, ir], refs.tw[0, ir], v, q, fns, gp, noise[0, :, i])
+
+
+@njit(**JIT)
+def _session_move_reference(idx, H_new, refs, bt, pr, fns, gp):
+    """Set vehicles ``idx``'s set-point to ``H_new[i]`` before their next law
+    (in force at once); the spring's potential jump is E_ref, as when a
+    keyframe moves it (:func:`_tick_begin`)."""
+    for i in idx:
+        v, q = _one(i, bt, pr, bt.Yr[i])
+        inp = v.inp[0]
+        if gp[G.energy] > 0.5:
+            v.S[S.E_ref] += _potential_at(v, fns, q, H_new[i], v.x) - _potential_at(
+                v, fns, q, inp.H_ref, v.x
+            )
+        _copy_pose(H_new[i], refs.H[0, i])
+        _copy_pose(H_new[i], inp.H_ref)
+        _copy_pose(H_new[i], v.inp[1].H_ref)
+
+
+@njit(**JIT)
+def _session_set_params(idx, p_new, bt, pr, fns, gp):
+    """Give vehicles ``idx`` the controller parameters ``p_new[i]`` from their
+    next law on; the jump of the controller's potential is E_ref (energy the
+    change of gains injects)."""
+    for i in idx:
+        v, q = _one(i, bt, pr, bt.Yr[i])
+        if gp[G.energy] > 0.5:
+            H_ref = v.inp[0].H_ref
+            old = _potential_at(v, fns, q, H_ref, v.x)
+            for j in range(pr.p.shape[1]):
+                pr.p[i, j] = p_new[i, j]
+            v.S[S.E_ref] += _potential_at(v, fns, q, H_ref, v.x) - old
+            _copy_pose(H_ref, v.inp[1].H_ref)
+        else:
+            for j in range(pr.p.shape[1]):
+                pr.p[i, j] = p_new[i, j]
+
+
 _run_block_bound = Bound(_run_block)
+_session_block_bound = Bound(_session_block)
+session_begin = Bound(_session_begin)
+session_move_reference = Bound(_session_move_reference)
+session_set_params = Bound(_session_set_params)
+
+
+def session_block(k0, k1, refs, noise, bt, pr, fns, gp, lg, pool=None):
+    """Ticks k0 .. k1 − 1 of a Session's running vehicles (:func:`_session_vehicle`),
+    split over the threads of ``pool`` (a ThreadPoolExecutor the Session keeps)
+    or on this thread."""
+    N = bt.H.shape[0]
+    n = 1 if pool is None else max(1, min(pool._max_workers, N))
+    if n == 1:
+        _session_block_bound((k0, k1, 0, N), refs, noise, bt, pr, fns, gp, lg)
+        return
+    cuts = [N * j // n for j in range(n + 1)]
+    jobs = [
+        pool.submit(_session_block_bound, (k0, k1, a, b), refs, noise, bt, pr, fns, gp, lg)
+        for a, b in zip(cuts[:-1], cuts[1:])
+    ]
+    for job in jobs:
+        job.result()
+
+
 #: The Python-driven tick's compiled parts, for every running vehicle.
 begin_serial = Bound(_begin)
 law_serial = Bound(_law)
@@ -612,5 +726,6 @@ end_serial = Bound(_end)
 
 def release():
     """Let go of the arrays of the run that just ended (:meth:`Bound.release`)."""
-    for b in (_run_block_bound, begin_serial, law_serial, end_serial):
+    for b in (_run_block_bound, begin_serial, law_serial, end_serial, _session_block_bound,
+              session_begin, session_move_reference, session_set_params):  # fmt: skip
         b.release()

@@ -77,7 +77,7 @@ from phuav.sim import kernel as K
 from phuav.sim import loop as L
 from phuav.sim.results import Result, RunStats, energy_constants
 
-__all__ = ["Simulator", "simulate_closed_loop"]
+__all__ = ["Session", "Simulator", "simulate_closed_loop"]
 
 Reference = Callable[[float], np.ndarray]
 
@@ -280,16 +280,112 @@ class Simulator:
             raise ValueError(f"record must be 'full' or 'summary'; got {record!r}")
         if not (float(log_every) == int(log_every) and int(log_every) >= 1):
             raise ValueError(f"log_every must be a whole number >= 1; got {log_every}")
-        N = self.N
-        tm = self.timing
-        dt_c = tm.control_dt
+        dt_c = self.timing.control_dt
         n_ticks = int(round(duration / dt_c))
         if n_ticks < 1:
             raise ValueError(
                 f"duration = {duration:g} s is shorter than one controller tick ({dt_c:g} s): "
                 "a run needs at least one; lengthen it"
             )
-        log_every = int(log_every)
+        r = self._prepare(n_ticks, H0, T0, int(log_every), record == "summary")
+        if r.est.delay >= n_ticks:
+            raise ValueError(
+                f"sensing.latency = {self.sensing.latency:g} s is not shorter than the run "
+                f"({duration:g} s): the controller would never see the vehicle; lower it"
+            )
+        N, bt, pr, gp, lg, fn_tuple = r.N, r.bt, r.pr, r.gp, r.lg, r.fn_tuple
+        S, times, refs, pyc, ext = bt.S, r.times, r.refs, self._python, self.environment.external
+        fused = r.compiled and ext is None and refs is not None
+        if fused:
+            par = self.parallel if self.parallel is not None else N >= 2
+            run_block = L.run_block_parallel if par else L.run_block_serial
+        # ticks per call: bounded by the noise drawn ahead (~32 MB) and by the work
+        # between progress reports (~2e7 vehicle-steps)
+        per_tick = max(1, r.n_kinds * 3 * N)
+        block = min(
+            n_ticks + 1,
+            max(1, 4_000_000 // per_tick),
+            max(1, 20_000_000 // (N * self.timing.substeps)),
+        )
+        try:
+            k0 = 0
+            while k0 <= n_ticks:
+                k1 = min(n_ticks + 1, k0 + block)
+                noise = r.draw(k1 - k0)
+                if fused:
+                    run_block(k0, k1, refs, noise, bt, pr, fn_tuple, gp, lg)
+                    if progress is not None:
+                        progress(min(k1, n_ticks) * dt_c)
+                else:
+                    for k in range(k0, k1):
+                        t = times[k]
+                        if refs is not None:
+                            kr = k if refs.H.shape[0] > 1 else 0
+                            ref = L.Refs(refs.H[kr][None], refs.tw[kr][None])
+                        else:
+                            ref = self._reference_at(t)
+                        L.begin_serial(k, k - k0, ref, noise, bt, pr, fn_tuple, gp)
+                        if r.compiled:
+                            L.law_serial(bt, pr, fn_tuple, gp)
+                        else:
+                            W, x_next = pyc(bt.inp[:, 0], bt.x, N)
+                            bt.W[:] = W
+                            bt.x[:] = x_next
+                        if ext is not None:
+                            bt.ext[:] = np.broadcast_to(
+                                ext.wrench(t, bt.H.copy(), bt.Tt.copy()), (N, 6)
+                            )
+                        L.end_serial(k, k - k0, noise, bt, pr, fn_tuple, gp, lg)
+                        if progress is not None and k < n_ticks:
+                            progress(t + dt_c)
+                        if np.all(S[:, L.S.stop] >= 0):
+                            break
+                if np.all(S[:, L.S.stop] >= 0):
+                    break
+                k0 = k1
+        finally:
+            L.release()  # the drivers let go of this run's arrays
+        return self._finish(r, duration)
+
+    def start(self, *, H0=None, T0=None, threads: int | None = None) -> Session:
+        """A :class:`Session`: this simulation advanced a few ticks at a time,
+        stopping between each tick's measurement and its law (where a policy
+        acts: the Gymnasium environments of :mod:`phuav.bridges.gym` drive one).
+
+        Needs a compiled controller, a fixed set-point (one pose, or one per
+        vehicle; :meth:`Session.set_reference` moves it) and no
+        ``Environment(external=...)``.  ``threads``: the vehicles are split over
+        that many threads at each step (default ``numba.get_num_threads()``,
+        1 for a single vehicle).
+        """
+        if self._specs is None:
+            raise ValueError(
+                "Simulator.start needs a compiled controller (EBPBC, SplitPD, a ControllerSpec); "
+                "a Python controller runs with Simulator.run"
+            )
+        if self.environment.external is not None:
+            raise ValueError(
+                "Simulator.start cannot call a Python Environment(external=...) between ticks; "
+                "give the wrench as a controller input or use Simulator.run"
+            )
+        ref = self.reference
+        moving = len(ref.keyframes) > 1 if isinstance(ref, Schedule) else callable(ref)
+        if moving:
+            raise ValueError(
+                "Simulator.start takes a fixed set-point (one pose, one per vehicle, or a "
+                "Schedule of one keyframe); move it between steps with Session.set_reference"
+            )
+        return Session(self, H0, T0, threads)
+
+    # ------------------------------------------------------ run internals
+    def _prepare(self, n_ticks, H0, T0, log_every, summary_only, session=False) -> _Run:
+        """Everything a run holds before its first tick: the packed parameters,
+        the state, the random streams, the log (one implementation for
+        :meth:`run` and :class:`Session`; a session has no end, so no tick times,
+        and its set-points are one writable pose per vehicle)."""
+        N = self.N
+        tm = self.timing
+        dt_c = tm.control_dt
         # order="C": a copy of a broadcast view would otherwise put the vehicle index
         # innermost, which compiles a second, slower kernel layout
         H = np.array(
@@ -333,7 +429,6 @@ class Simulator:
             cm = np.array(np.broadcast_to(meta, (N, meta.size)), order="C")
             state_names = pyc.state_names
             has_energy = False
-        fn_tuple = fns.as_tuple()
         env = np.broadcast_to(self.environment.params(), (N, E_SIZE)).copy()
         env0 = env.copy()  # the loop withdraws a wall at its `until`: keep the start
         rng = np.random.default_rng(self.seed)
@@ -341,13 +436,6 @@ class Simulator:
         gust = GustState(self.environment.wind, N, dt_c, rng_wind)
         fsensor = SensorState(self.environment.wall, N, dt_c, rng_force)
         est = Estimator(self.sensing, dt_c, rng_sense)
-        if est.delay >= n_ticks:
-            raise ValueError(
-                f"sensing.latency = {self.sensing.latency:g} s is not shorter than the run "
-                f"({duration:g} s): the controller would never see the vehicle; lower it"
-            )
-        ext = self.environment.external
-        summary_only = record == "summary"
 
         # the loop's settings (phuav.sim.loop.SETTINGS)
         gp = np.zeros(L.SETTINGS.size)
@@ -380,7 +468,6 @@ class Simulator:
         gp[G.allocation] = ALLOCATIONS.index(self.allocation)
         gp[G.torque_weight] = torque_weight(self.allocation)
         streams.append(fsensor)
-        n_kinds = sum(st.n_kinds for st in streams)
 
         # state
         S = np.zeros((N, L.STATE.size))
@@ -411,89 +498,378 @@ class Simulator:
             np.zeros((n_log, N, L.ROTOR_TICK.size, nr)),
             np.zeros((n_log, N, n_x)),
         )
+        if session:
+            times = None
+            refs = self._references(np.zeros(1))
+            refs = L.Refs(np.array(np.broadcast_to(refs.H, (1, N, 4, 4)), order="C"),
+                          np.zeros((1, N, 12)))  # fmt: skip
+        else:
+            times = np.arange(n_ticks + 1) * dt_c
+            refs = self._references(times)
+        return _Run(
+            N=N, n_ticks=n_ticks, bt=bt, pr=pr, gp=gp, lg=lg, fn_tuple=fns.as_tuple(),
+            streams=streams, n_kinds=sum(st.n_kinds for st in streams), est=est, stats=stats,
+            times=times, refs=refs, I6=I6, veh=veh, env0=env0, cm=cm, compiled=compiled,
+            has_energy=has_energy, state_names=state_names, log_every=log_every,
+            summary_only=summary_only, gust=gust,
+        )  # fmt: skip
 
-        times = np.arange(n_ticks + 1) * dt_c
-        refs = self._references(times)
-        fused = compiled and ext is None and refs is not None
-        if fused:
-            par = self.parallel if self.parallel is not None else N >= 2
-            run_block = L.run_block_parallel if par else L.run_block_serial
-        # ticks per call: bounded by the noise drawn ahead (~32 MB) and by the work
-        # between progress reports (~2e7 vehicle-steps)
-        per_tick = max(1, n_kinds * 3 * N)
-        block = min(
-            n_ticks + 1, max(1, 4_000_000 // per_tick), max(1, 20_000_000 // (N * tm.substeps))
-        )
-        try:
-            k0 = 0
-            while k0 <= n_ticks:
-                k1 = min(n_ticks + 1, k0 + block)
-                # each stream draws, tick by tick, (N, 3) per noise kind that is on
-                parts = [
-                    st.rng.standard_normal((k1 - k0, st.n_kinds, N, 3))
-                    for st in streams
-                    if st.n_kinds
-                ]
-                noise = np.concatenate(parts, axis=1) if parts else np.zeros((k1 - k0, 0, N, 3))
-                if fused:
-                    run_block(k0, k1, refs, noise, bt, pr, fn_tuple, gp, lg)
-                    if progress is not None:
-                        progress(min(k1, n_ticks) * dt_c)
-                else:
-                    for k in range(k0, k1):
-                        t = times[k]
-                        if refs is not None:
-                            kr = k if refs.H.shape[0] > 1 else 0
-                            ref = L.Refs(refs.H[kr][None], refs.tw[kr][None])
-                        else:
-                            ref = self._reference_at(t)
-                        L.begin_serial(k, k - k0, ref, noise, bt, pr, fn_tuple, gp)
-                        if compiled:
-                            L.law_serial(bt, pr, fn_tuple, gp)
-                        else:
-                            W, x_next = pyc(bt.inp[:, 0], bt.x, N)
-                            bt.W[:] = W
-                            bt.x[:] = x_next
-                        if ext is not None:
-                            bt.ext[:] = np.broadcast_to(
-                                ext.wrench(t, H.copy(), bt.Tt.copy()), (N, 6)
-                            )
-                        L.end_serial(k, k - k0, noise, bt, pr, fn_tuple, gp, lg)
-                        if progress is not None and k < n_ticks:
-                            progress(t + dt_c)
-                        if np.all(S[:, L.S.stop] >= 0):
-                            break
-                if np.all(S[:, L.S.stop] >= 0):
-                    break
-                k0 = k1
-        finally:
-            L.release()  # the drivers let go of this run's arrays
-        series = _series(lg, S, times, log_every, summary_only)
+    def _finish(self, r: _Run, duration: float) -> Result:
+        """The :class:`Result` of a run that has ended (or stopped)."""
+        N, bt, S = r.N, r.bt, r.bt.S
+        series = _series(r.lg, S, r.times, r.log_every, r.summary_only)
         series["pwm"] = self.vehicles[0].pwm.percent(
             series.pop("w_cmd"),
             per_vehicle(self.vehicles, lambda v: v.omega_idle),
             per_vehicle(self.vehicles, lambda v: v.omega_max),
         )
         Hp = series.pop("H_p")  # the loop's controller potential at each logged tick
-        H_B_CS = cm[:, L.CTRL_META.slice("H_B_CS")].reshape(N, 4, 4) if compiled else None
+        cm = r.cm
+        H_B_CS = cm[:, L.CTRL_META.slice("H_B_CS")].reshape(N, 4, 4) if r.compiled else None
         return Result.from_series(
             series,
-            stats=stats,
+            stats=r.stats,
             status=bt.status,
             fail_time=S[:, L.S.fail].copy(),
             vehicles=self.vehicles,
-            consts=energy_constants(veh, env0, cm[:, L.CM.m_hat], has_energy, H_B_CS),
-            potential=Hp if has_energy else None,
+            consts=energy_constants(r.veh, r.env0, cm[:, L.CM.m_hat], r.has_energy, H_B_CS),
+            potential=Hp if r.has_energy else None,
             meta={
                 "ideal": self.ideal,
-                "timing": {"physics_dt": tm.physics_dt, "control_rate": tm.control_rate},
+                "timing": {
+                    "physics_dt": self.timing.physics_dt,
+                    "control_rate": self.timing.control_rate,
+                },
                 "seed": self.seed,
                 "N": N,
                 "duration": duration,
-                "controller": specs[0].name if compiled else type(self.controller).__name__,
-                "controller_state": list(state_names),
+                "controller": self._specs[0].name if r.compiled else type(self.controller).__name__,
+                "controller_state": list(r.state_names),
             },
         )
+
+
+@dataclass
+class _Run:
+    """What a run holds between its ticks (:meth:`Simulator._prepare`)."""
+
+    N: int
+    n_ticks: int
+    bt: L.Batch
+    pr: L.Params
+    gp: np.ndarray
+    lg: L.Logs
+    fn_tuple: tuple
+    streams: list
+    n_kinds: int
+    est: Estimator
+    stats: RunStats
+    times: np.ndarray | None
+    refs: L.Refs | None
+    I6: np.ndarray
+    veh: np.ndarray
+    env0: np.ndarray
+    cm: np.ndarray
+    compiled: bool
+    has_energy: bool
+    state_names: tuple
+    log_every: int
+    summary_only: bool
+    gust: GustState
+
+    def draw(self, n: int) -> np.ndarray:
+        """The standard-normal draws of the next ``n`` ticks, (n, n_kinds, N, 3):
+        each stream draws, tick by tick, (N, 3) per noise kind that is on."""
+        parts = [
+            st.rng.standard_normal((n, st.n_kinds, self.N, 3)) for st in self.streams if st.n_kinds
+        ]
+        return np.concatenate(parts, axis=1) if parts else np.zeros((n, 0, self.N, 3))
+
+
+#: A Session's run has no end of its own (its caller stops it, :meth:`Session.result`).
+_ENDLESS = 2**52
+
+
+class Session:
+    """A simulation advanced step by step: :meth:`Simulator.start`.
+
+    The session stops between a controller tick's measurement and its law.
+    Between :meth:`step` calls its caller reads what the controller sees
+    (:meth:`estimate`, :attr:`sensed_wrench`) and the truth (:attr:`H`,
+    :attr:`twist`, ...), and may move the set-point (:meth:`set_reference`) or
+    the controller's parameters (:meth:`set_params`, e.g. a wrench that a
+    policy commands); both take effect at the next law, and the jump of the
+    controller's potential they cause is booked in ``E_ref`` as for a moving
+    keyframe.  :meth:`restart` starts vehicles again from a new state while the
+    others go on (each vehicle counts its own ticks, ``ticks``); the random
+    streams go on, so a session is reproducible from the simulator's seed and
+    the sequence of calls.
+
+    ``step(n)`` then ``result()`` from the start, without restarts, is
+    ``Simulator.run(n · dt, record="summary")`` to the last bit (tested).
+    """
+
+    def __init__(self, sim: Simulator, H0, T0, threads: int | None):
+        self.sim = sim
+        r = sim._prepare(_ENDLESS, H0, T0, 1, True, session=True)
+        self._r = r
+        N = r.N
+        bt = r.bt
+        self.dt = sim.timing.control_dt
+        self.N = N
+        self.k = 0
+        self._all = np.arange(N)
+        self._restarted = False
+        self._closed = False
+        self._x0 = bt.x.copy()
+        self._S0 = bt.S.copy()
+        self._ST0 = bt.ST.copy()
+        wind = sim.environment.wind
+        self._gust_std = wind.gust_std if r.gust.active else 0.0
+        self._rng = np.random.default_rng([int(sim.seed), 0x5E55])  # restarts' gusts
+        if threads is None:
+            import numba
+
+            threads = numba.get_num_threads()
+        threads = max(1, min(int(threads), N))
+        self._pool = None
+        if threads > 1:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(threads, thread_name_prefix="phuav-session")
+        self._noise = r.draw(1)  # tick 0's draws
+        self._begin(np.arange(N))
+
+    # ------------------------------------------------------------ stepping
+    def _begin(self, idx):
+        r = self._r
+        L.session_begin(idx, self.k, r.refs, self._noise, r.bt, r.pr, r.fn_tuple, r.gp)
+
+    def step(self, n: int = 1) -> None:
+        """Advance every running vehicle by ``n`` controller ticks (law, allocation,
+        physics, then the next tick's measurement)."""
+        self._check_open()
+        n = int(n)
+        if n < 1:
+            raise ValueError(f"n (ticks per step) must be a whole number >= 1; got {n}")
+        r = self._r
+        noise = np.concatenate([self._noise, r.draw(n)])  # the rows of ticks k .. k + n
+        L.session_block(
+            self.k, self.k + n, r.refs, noise, r.bt, r.pr, r.fn_tuple, r.gp, r.lg, self._pool
+        )
+        self._noise = np.ascontiguousarray(noise[-1:])
+        self.k += n
+
+    def restart(self, idx, H0=None, T0=None) -> None:
+        """Start vehicles ``idx`` again at pose H0 (len(idx) or 1, 4, 4) and twist
+        T0, their tick count at 0, their controller state, statistics and wall
+        as at the start (the set-point and parameters stay as set)."""
+        self._check_open()
+        idx = self._indices(idx)
+        if idx.size == 0:
+            return
+        r, bt = self._r, self._r.bt
+        m = idx.size
+        H = se3.check_pose(np.eye(4) if H0 is None else H0, "H0")
+        T = np.zeros(6) if T0 is None else np.asarray(T0, dtype=np.float64)
+        if T.shape[-1:] != (6,) or not np.all(np.isfinite(T)):
+            raise ValueError(f"T0 must be finite with shape (..., 6); got shape {T.shape}")
+        bt.H[idx] = np.broadcast_to(H, (m, 4, 4))
+        bt.P[idx] = np.einsum("nij,nj->ni", r.I6[idx], np.broadcast_to(T, (m, 6)))
+        for a in (bt.wr, bt.acc, bt.held, bt.contact, bt.status, bt.Tt, bt.W, bt.ext, bt.Y,
+                  bt.Yr, bt.sat_time, bt.buf):  # fmt: skip
+            a[idx] = 0
+        bt.inp[idx] = np.zeros((), dtype=bt.inp.dtype)
+        bt.S[idx] = self._S0[idx]
+        bt.S[idx, L.S.k0] = self.k
+        if self._gust_std > 0:  # a fresh gust from the stationary distribution
+            bt.S[idx, L.STATE.slice("gust")] = self._gust_std * self._rng.standard_normal((m, 3))
+        bt.ST[idx] = self._ST0[idx]
+        bt.x[idx] = self._x0[idx]
+        bt.xn[idx] = self._x0[idx]
+        r.pr.env[idx] = r.env0[idx]
+        self._restarted = True
+        self._begin(idx)
+
+    def _indices(self, idx):
+        if idx is None:
+            return self._all
+        idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+        if idx.size and (idx.min() < 0 or idx.max() >= self.N):
+            raise ValueError(f"vehicle indices must be in 0 .. {self.N - 1}; got {idx.tolist()}")
+        return idx
+
+    def set_reference(self, H, idx=None, *, check: bool = True) -> None:
+        """The set-point H^I_D of vehicles ``idx`` (default all): (4, 4) or one
+        per vehicle; in force from the next law on.  ``check=False`` skips the
+        test that each is a pose (for a caller that builds them as poses)."""
+        self._check_open()
+        r = self._r
+        idx = self._indices(idx)
+        H = np.asarray(H, dtype=np.float64)
+        if check:
+            H = se3.check_pose(H, "reference")
+        if H.shape == (self.N, 4, 4) and idx is self._all:
+            full = np.ascontiguousarray(H)
+        else:
+            full = np.array(r.refs.H[0], order="C")
+            full[idx] = np.broadcast_to(H, (idx.size, 4, 4))
+        L.session_move_reference(idx, full, r.refs, r.bt, r.pr, r.fn_tuple, r.gp)
+
+    def set_params(self, p, idx=None) -> None:
+        """The controller parameters ``p`` (P,) or (len(idx), P) of vehicles
+        ``idx`` (default all), in force from the next law on."""
+        self._check_open()
+        r = self._r
+        idx = self._indices(idx)
+        P = r.pr.p.shape[1]
+        p = np.asarray(p, dtype=np.float64)
+        if p.shape not in ((P,), (idx.size, P)) or not np.all(np.isfinite(p)):
+            raise ValueError(
+                f"controller parameters must be finite, shape ({P},) or ({idx.size}, {P}); "
+                f"got shape {p.shape}"
+            )
+        if p.shape == (self.N, P) and idx is self._all:
+            full = np.ascontiguousarray(p)
+        else:
+            full = np.array(r.pr.p, order="C")
+            full[idx] = np.broadcast_to(p, (idx.size, P))
+        L.session_set_params(idx, full, r.bt, r.pr, r.fn_tuple, r.gp)
+
+    # ------------------------------------------------------------ reading
+    @property
+    def batch(self) -> L.Batch:
+        """The compiled loop's arrays (:class:`phuav.sim.loop.Batch`, N leading),
+        live: for a caller that reads many vehicles at once (read, do not write)."""
+        return self._r.bt
+
+    @property
+    def t(self) -> float:
+        """The session's time (s): ticks stepped times the controller period."""
+        return self.k * self.dt
+
+    @property
+    def ticks(self) -> np.ndarray:
+        """(N,) each vehicle's own tick count since its (re)start."""
+        return self.k - self._r.bt.S[:, L.S.k0].astype(np.int64)
+
+    def estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the controller sees at this tick: pose (N, 4, 4) and body twist (N, 6)."""
+        inp = self._r.bt.inp[:, 0]
+        return inp["H"].copy(), inp["T"].copy()
+
+    @property
+    def sensed_wrench(self) -> np.ndarray:
+        """(N, 6) the force sensor's wrench on the vehicle (τ, f), Ψ_B at the CoM
+        (zeros without a sensor)."""
+        return self._r.bt.inp[:, 0]["W_s"].copy()
+
+    @property
+    def H(self) -> np.ndarray:
+        """(N, 4, 4) the true pose H^I_B."""
+        return self._r.bt.H.copy()
+
+    @property
+    def twist(self) -> np.ndarray:
+        """(N, 6) the true body twist (ω, v)."""
+        return self._r.bt.Tt.copy()
+
+    @property
+    def rotor_speeds(self) -> np.ndarray:
+        """(N, n) the rotors' speeds (rad/s)."""
+        return self._r.bt.wr.copy()
+
+    @property
+    def wrench(self) -> np.ndarray:
+        """(N, 6) the desired wrench of the last law (τ, f)."""
+        return self._r.bt.W.copy()
+
+    @property
+    def rotor_wrench(self) -> np.ndarray:
+        """(N, 6) the rotors' wrench M λ of the last tick."""
+        return self._r.bt.Y[:, L.TICK.slice("W_act")].copy()
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """(N, n) bool, the rotors the last allocation clipped (either limit)."""
+        Yr = self._r.bt.Yr
+        return (Yr[:, L.YR.sat_lo] > 0.5) | (Yr[:, L.YR.sat_hi] > 0.5)
+
+    @property
+    def contact_force(self) -> np.ndarray:
+        """(N,) the wall's true normal force (N), 0 out of contact."""
+        from phuav.model.environment import CI
+
+        return self._r.bt.contact[:, CI.F_n].copy()
+
+    @property
+    def reference(self) -> np.ndarray:
+        """(N, 4, 4) the set-points in force."""
+        return self._r.refs.H[0].copy()
+
+    @property
+    def params(self) -> np.ndarray:
+        """(N, P) the controller parameters in force (a copy)."""
+        return self._r.pr.p.copy()
+
+    @property
+    def stopped(self) -> np.ndarray:
+        """(N,) bool, vehicles whose state diverged (they stay stopped until restarted)."""
+        return self._r.bt.S[:, L.S.stop] >= 0
+
+    @property
+    def status(self) -> np.ndarray:
+        """(N,) the kernel's status codes (0: ok)."""
+        return self._r.bt.status.copy()
+
+    # ------------------------------------------------------------ ending
+    def result(self) -> Result:
+        """End the session at this tick: the :class:`Result` of the run so far
+        (as ``Simulator.run(t, record="summary")``).  Not for a session whose
+        vehicles were restarted, which is no single run."""
+        self._check_open()
+        if self._restarted:
+            raise ValueError(
+                "this session restarted vehicles, so it is not one run: a Result covers a "
+                "run from its start; use Simulator.run for one"
+            )
+        if self.k < 1:
+            raise ValueError("a session's result needs at least one step; call step() first")
+        r = self._r
+        r.gp[L.G.nticks] = self.k  # this tick is every vehicle's last: logged, no physics
+        noise = np.concatenate([self._noise, np.zeros_like(self._noise)])
+        L.session_block(
+            self.k, self.k + 1, r.refs, noise, r.bt, r.pr, r.fn_tuple, r.gp, r.lg, self._pool
+        )
+        r.times = np.arange(self.k + 1) * self.dt
+        out = self.sim._finish(r, self.t)
+        self.close()
+        return out
+
+    def close(self) -> None:
+        """Let go of the threads and the compiled drivers' hold on the arrays."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+        L.release()
+
+    def _check_open(self):
+        if self._closed:
+            raise ValueError("this session is closed (result() or close() ended it)")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        pool = getattr(self, "_pool", None)
+        if pool is not None:
+            pool.shutdown(wait=False)
 
 
 def _meta_row(spec: ControllerSpec) -> np.ndarray:

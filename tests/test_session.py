@@ -1,0 +1,163 @@
+"""Simulator.start: a run advanced step by step (phuav.sim.simulator.Session).
+
+The expected values come from Simulator.run (the session must be the same
+run, to the last bit, when nothing is changed between steps), from a fresh
+session (a restarted vehicle is a new run) and from the numpy EB-PBC
+(the potential jump a moved set-point injects)."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+import phuav
+from phuav.app.schema import build
+from phuav.control.commanded import CommandedWrench
+from phuav.lie import se3
+from phuav.sim.simulator import Simulator
+
+
+def _sim(name, n=1, overrides=None, **fields):
+    sc = phuav.scenario(name, overrides, **fields)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim, H0, T0 = build(sc)
+    if n > 1:
+        sim = Simulator(
+            sim.vehicle, sim.controller, reference=sim.reference, environment=sim.environment,
+            timing=sim.timing, sensing=sim.sensing, n=n, seed=sim.seed,
+        )  # fmt: skip
+        H0 = np.stack([H0 @ se3.exp(np.r_[0, 0, 0.1 * i, 0.05 * i, 0, 0]) for i in range(n)])
+    return sim, H0, T0
+
+
+# the wall-push scenario with a fixed tip set-point 0.3 m into the wall: contact,
+# the F/T sensor, sensing noise and latency, all on
+PUSH = ["reference.keyframes=[{t = 0.0, position = [1.3, 0.0, 1.5]}]"]
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_session_stepped_to_the_end_is_the_run(threads):
+    sim, H0, T0 = _sim("wall-push", n=3, overrides=PUSH)
+    ticks = 230
+    ref = sim.run(ticks * sim.timing.control_dt, H0=H0, T0=T0, record="summary")
+    s = sim.start(H0=H0, T0=T0, threads=threads)
+    for n in (1, 7, 50, 1, 171):  # blocks of any size draw the same noise
+        s.step(n)
+    assert s.k == ticks
+    got = s.result()
+    for name, a in ref.series.items():
+        np.testing.assert_array_equal(got.series[name], a, err_msg=name)
+    np.testing.assert_array_equal(got.stats.rows, ref.stats.rows)
+    assert json.dumps(got.summary(), default=str) == json.dumps(ref.summary(), default=str)
+
+
+def test_the_contact_run_is_in_contact_and_noisy():
+    """The run above is the case it claims: the tip pushes, the sensor sees it."""
+    sim, H0, T0 = _sim("wall-push", overrides=PUSH)
+    s = sim.start(H0=H0, T0=T0)
+    s.step(300)
+    assert s.contact_force[0] > 1.0
+    f_s = s.sensed_wrench[0, 3:]
+    assert np.linalg.norm(f_s) > 1.0
+    H_est, _ = s.estimate()
+    assert not np.array_equal(H_est, s.H)  # noise and latency
+
+
+def test_a_restarted_vehicle_is_a_new_run():
+    """No noise (free flight): vehicle 1, restarted at tick 60 from vehicle 0's
+    start, follows tick for tick what vehicle 0 did from tick 0."""
+    sim, H0, T0 = _sim("free-flight", n=2)
+    s = sim.start(H0=H0[0], T0=T0)
+    first = [s.H[0]]
+    for _ in range(60):
+        s.step()
+        first.append(s.H[0])
+    s.restart([1], H0[0], T0)
+    assert s.ticks.tolist() == [60, 0]
+    again = [s.H[1]]
+    for _ in range(60):
+        s.step()
+        again.append(s.H[1])
+    np.testing.assert_array_equal(np.array(again), np.array(first))
+    assert not np.array_equal(s.H[0], s.H[1])  # vehicle 0 went on
+    with pytest.raises(ValueError, match="restarted vehicles"):
+        s.result()
+
+
+def test_a_moved_set_point_is_booked_as_the_spring_energy_it_injects():
+    sim, H0, T0 = _sim("free-flight")
+    s = sim.start(H0=H0, T0=T0)
+    s.step(150)
+    H_old = s.reference[0]
+    H_new = H_old @ se3.exp(np.r_[0.0, 0.0, 0.3, 0.2, -0.1, 0.05])
+    ctrl = sim.controller
+    jump = ctrl.potential(s.H[0], H_new) - ctrl.potential(s.H[0], H_old)
+    s.set_reference(H_new)
+    np.testing.assert_array_equal(s.reference[0], H_new)
+    s.step(150)
+    res = s.result()
+    assert abs(jump) > 0.1
+    E_ref = res.series["E_ref"][-1, 0]
+    np.testing.assert_allclose(E_ref, jump, rtol=1e-12, atol=1e-12)
+    # with the jump booked the closed-loop balance closes as in a run without one
+    assert abs(res.summary()["energy_balance_residual_J"]) < 1e-3 * abs(jump)
+
+
+def test_changed_gains_are_booked_and_take_effect():
+    sim, H0, T0 = _sim("free-flight")
+    s = sim.start(H0=H0, T0=T0)
+    s.step(10)
+    ctrl = sim.controller
+    stiff = phuav.EBPBC(K_t=4 * ctrl.K_t, K_o=ctrl.K_o, K_d=ctrl.K_d, mass=ctrl.mass)
+    jump = stiff.potential(s.H[0], s.reference[0]) - ctrl.potential(s.H[0], s.reference[0])
+    s.set_params(stiff.params)
+    np.testing.assert_array_equal(s.params[0], stiff.params)
+    s.step()
+    res = s.result()
+    np.testing.assert_allclose(res.series["E_ref"][-1, 0], jump, rtol=1e-12)
+    # the law of the new gains drove the last tick (ideal sensing: W of the true state)
+    ser = {k: res.series[k][-1, 0] for k in ("H", "T", "HID", "W_des")}
+    W = stiff.wrench(ser["H"], ser["T"], ser["HID"])
+    np.testing.assert_allclose(ser["W_des"], W, rtol=1e-9, atol=1e-9)
+
+
+def test_a_commanded_wrench_drives_the_vehicle():
+    """W = p: the hover wrench (m g along the body's up axis, level) holds the
+    vehicle; 1 N more lifts it as the impulse-momentum law says."""
+    sim, H0, T0 = _sim("free-flight")
+    v = sim.vehicle
+    m, g = v.mass, 9.81
+    sim = Simulator(v, CommandedWrench(), gravity=g)
+    s = sim.start()
+    hover = np.r_[0, 0, 0, 0, 0, m * g]
+    s.set_params(hover + np.r_[0, 0, 0, 0, 0, 1.0])
+    s.step(100)  # 1 s; the motors start at their first command, which holds
+    np.testing.assert_allclose(s.H[0, :3, 3], [0, 0, 0.5 / m], atol=1e-9)  # z = ½ (F/m) t²
+    np.testing.assert_allclose(s.H[0, :3, :3], np.eye(3), atol=1e-12)
+
+
+def test_session_refusals_are_one_clear_line():
+    sim, H0, T0 = _sim("wall-push")  # a moving set-point
+    with pytest.raises(ValueError, match="fixed set-point"):
+        sim.start(H0=H0, T0=T0)
+
+    class Py:
+        def wrench(self, H, T, HD):
+            return np.zeros((len(H), 6))
+
+    with pytest.raises(ValueError, match="compiled controller"):
+        Simulator(sim.vehicle, Py()).start()
+    s = _sim("free-flight")[0].start()
+    with pytest.raises(ValueError, match="indices"):
+        s.restart([5])
+    with pytest.raises(ValueError, match="parameters must be finite"):
+        s.set_params(np.full(3, np.nan))
+    with pytest.raises(ValueError, match="reference"):
+        s.set_reference(np.ones((4, 4)))
+    with pytest.raises(ValueError, match="at least one step"):
+        s.result()
+    s.close()
+    with pytest.raises(ValueError, match="closed"):
+        s.step()
