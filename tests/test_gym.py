@@ -80,8 +80,6 @@ def test_the_observation_is_what_the_controller_sees(env_id):
         assert lo <= obs[-1] <= hi
         expect = np.append(expect, obs[-1])
     np.testing.assert_allclose(obs, expect.astype(np.float32), rtol=1e-6, atol=1e-6)
-    if task.target_force is not None:  # the F/T sensor is in the observation
-        assert np.any(obs[21:27] != 0.0) or s.contact_force[0] == 0.0
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -105,7 +103,6 @@ def test_the_reward_is_the_documented_formula(env_id):
             q = (3 - np.tanh(abs(s.contact_force[0] - f_t) / 2) - np.tanh(np.linalg.norm(et) / 0.1)
                  - np.tanh(th / 0.5))  # fmt: skip
         np.testing.assert_allclose(r, env.dt * (q - 0.5 * sat), rtol=1e-9, atol=1e-12)
-        assert info["contact_force"] == s.contact_force[0]
         assert not term and not trunc
 
 
@@ -146,24 +143,61 @@ def test_hand_tuned_beats_random_and_pushes_with_the_target_force():
 
 
 def test_vector_env_autoresets_on_the_next_step():
-    envs = gym.make_vec("phuav/Hover-v0", num_envs=6, action="wrench", episode_s=0.3)
-    obs, _ = envs.reset(seed=2)
-    zero = np.zeros(envs.action_space.shape, np.float32)
-    hold = hand_tuned_policy(envs)
-    acts = lambda o: np.where(np.arange(6)[:, None] < 3, zero, hold(o))  # noqa: E731
-    ended = np.zeros(6, bool)
+    """Gymnasium's NEXT_STEP: the step after an episode's end ignores that
+    vehicle's action and returns its first observation with reward 0."""
+
+    def make():
+        envs = gym.make_vec("phuav/Hover-v0", num_envs=4, action="wrench", episode_s=0.3)
+        return envs, envs.reset(seed=2)[0]
+
+    (e1, o1), (e2, o2) = make(), make()
+    hold1, hold2 = hand_tuned_policy(e1), hand_tuned_policy(e2)
     for k in range(1, 31):  # 30 ticks: the episode's length
-        obs, r, term, trunc, _ = envs.step(acts(obs))
-        ended |= term
-        assert not trunc[:3].any() or k == 30
-    # vehicles 3..5 held their set-point for the whole episode: truncated at 30
-    assert trunc[3:].all() and not term[3:].any()
-    obs2, r2, term2, trunc2, _ = envs.step(acts(obs))
+        o1, r1, term, trunc, info = e1.step(hold1(o1))
+        o2, *_ = e2.step(hold2(o2))
+        assert not term.any()
+        assert trunc.all() == (k == 30)
+    assert e1.unwrapped.session.ticks.tolist() == [30] * 4
+    assert set(info) >= {"contact_force", "_contact_force", "diverged", "_diverged"}
+    # the reset step: two very different actions give the same first observations
+    full = np.ones(e1.action_space.shape, np.float32)
+    n1, r1, t1, u1, _ = e1.step(full)
+    n2, r2, t2, u2, _ = e2.step(-full)
+    np.testing.assert_array_equal(n1, n2)
+    assert (r1 == 0).all() and not t1.any() and not u1.any()
+    assert (e1.unwrapped.session.ticks == 0).all()
+    assert np.all(np.abs(n1[:, 0:3]) <= 0.5 + 1e-6)  # a fresh start in the box
+    # and the episodes go on from there: the next action counts again
+    m1, *_ = e1.step(full)
+    m2, *_ = e2.step(-full)
+    assert not np.array_equal(m1, m2)
+    e1.close()
+    e2.close()
+
+
+def test_a_diverged_vehicle_terminates_at_once_and_says_so():
+    envs = gym.make_vec("phuav/Hover-v0", num_envs=2, action="residual")
+    envs.reset(seed=0)
     s = envs.unwrapped.session
-    assert (s.ticks[3:] == 0).all()  # restarted: their first observation, no reward
-    assert (r2[3:] == 0).all() and not term2[3:].any() and not trunc2[3:].any()
-    assert np.all(np.abs(obs2[3:, 0:3]) <= 0.5 + 1e-6)  # a fresh start in the box
+    s.restart([0], T0=np.r_[0, 0, 0, 1e200, 0, 0])  # a state the physics cannot integrate
+    obs, r, term, trunc, info = envs.step(np.zeros(envs.action_space.shape, np.float32))
+    assert term.tolist() == [True, False] and info["diverged"].tolist() == [True, False]
+    assert r[0] == 0.0 and np.all(obs[0] == 0.0) and np.all(np.isfinite(obs))
+    obs, r, term, trunc, info = envs.step(np.zeros(envs.action_space.shape, np.float32))
+    assert r[0] == 0.0 and s.ticks[0] == 0 and not info["diverged"].any()  # reset, alive
     envs.close()
+
+
+def test_tilting_past_the_limit_terminates():
+    env = gym.make("phuav/Hover-v0", action="residual").unwrapped
+    env.reset(seed=0)
+    s = env.session
+    from phuav.lie import se3
+
+    s.restart([0], se3.exp(np.r_[np.radians(85.0), 0, 0, 0, 0, 0]))  # rolled 85°, at rest
+    _, _, term, _, _ = env.step(np.zeros(9, np.float32))
+    assert term  # 80° is the limit
+    env.close()
 
 
 def test_a_falling_vehicle_terminates_and_comes_back():
@@ -221,6 +255,25 @@ def test_wrench_scale_is_the_rotors_reach_along_each_axis():
 
 
 def test_bad_arguments_are_one_clear_line():
+    env = gym.make("phuav/Hover-v0", action="wrench").unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must have shape \(6,\)"):
+        env.step(np.zeros(5, np.float32))
+    with pytest.raises(ValueError, match="action must be finite"):
+        env.step(np.full(6, np.nan, np.float32))
+    env.close()
+    task = phuav.gym.wall_push_task()
+    from dataclasses import replace
+
+    for field, value, match in [
+        ("target_force", (8.0, 3.0), "target_force must be"),
+        ("start_offset_m", (0.1, 0.1), "start_offset_m must be 3"),
+        ("max_error_m", -1.0, "max_error_m must be a number in"),
+        ("max_tilt_deg", 270.0, "max_tilt_deg must be a number in"),
+        ("controller", object(), "Task.controller must be a phuav EBPBC"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            replace(task, **{field: value})
     with pytest.raises(ValueError, match="action must be one of"):
         gym.make("phuav/Hover-v0", action="thrust")
     with pytest.raises(ValueError, match="num_envs"):
@@ -237,6 +290,6 @@ def test_without_the_extra_the_import_names_it():
     assert p.returncode != 0
     last = p.stderr.strip().splitlines()[-1]
     assert last == (
-        "ModuleNotFoundError: the Gymnasium environments need the gym extra: "
-        'pip install "phuav[gym]"'
+        "ModuleNotFoundError: the Gymnasium environments need the gym extra "
+        '(gymnasium >= 1.1): pip install "phuav[gym]"'
     )

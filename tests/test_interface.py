@@ -98,6 +98,7 @@ NOT_OFFSETS = {
     "MAX_PRIORITY_ROTORS",  # the priority allocation's stack arrays
     "WARM_KERNELS",  # the CLI's test for a warm numba cache
     "_ENDLESS",  # a Session's horizon in ticks (none)
+    "_VEHICLE_KEY",  # the spawn key of a vehicle's random streams
 }  # fmt: skip
 
 

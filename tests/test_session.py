@@ -15,6 +15,8 @@ import phuav
 from phuav.app.schema import build
 from phuav.control.commanded import CommandedWrench
 from phuav.lie import se3
+from phuav.model.environment import CI, E
+from phuav.sim import loop as L
 from phuav.sim.simulator import Simulator
 
 
@@ -66,22 +68,45 @@ def test_the_contact_run_is_in_contact_and_noisy():
 
 
 def test_a_restarted_vehicle_is_a_new_run():
-    """No noise (free flight): vehicle 1, restarted at tick 60 from vehicle 0's
-    start, follows tick for tick what vehicle 0 did from tick 0."""
-    sim, H0, T0 = _sim("free-flight", n=2)
-    s = sim.start(H0=H0[0], T0=T0)
-    first = [s.H[0]]
+    """Vehicle 1, restarted at tick 60 from vehicle 0's start, goes through
+    every part of the loop's state tick for tick as vehicle 0 did from tick 0:
+    the wall pushed (contact state, its energy), 30 ms of latency (the delay
+    buffer), a low-pass wall sensor, the wall withdrawn at 0.4 s of the
+    vehicle's own time, the statistics; noise off, so that both see the same."""
+    quiet = ["sensing.position_noise=0.0", "sensing.attitude_noise=0.0",
+             "sensing.gyro_noise=0.0", "sensing.velocity_noise=0.0", "sensing.latency=0.03",
+             "environment.wall.sensor={noise_std = 0.0, torque_noise_std = 0.0, cutoff_hz = 20.0}",
+             "environment.wall.until=0.4"]  # fmt: skip
+    sim, H0, T0 = _sim("wall-push", n=2, overrides=PUSH + quiet)
+    H0 = H0[0].copy()
+    H0[0, 3] = 0.48  # the tip 2 cm from the wall
+    s = sim.start(H0=H0, T0=T0)
+    bt = s.batch
+    names = ("H", "P", "wr", "acc", "held", "contact", "Tt", "W", "Y", "Yr", "ST", "sat_time",
+             "x")  # fmt: skip
+
+    def snap(i):
+        out = {n: getattr(bt, n)[i].copy() for n in names}
+        out["S"] = np.delete(bt.S[i], L.S.k0)
+        out["env"] = s._r.pr.env[i].copy()
+        for f in ("t", "H", "T", "H_ref", "W_s", "dW_c"):
+            out["inp_" + f] = bt.inp[i, 0][f].copy()
+        return out
+
+    first = [snap(0)]
     for _ in range(60):
         s.step()
-        first.append(s.H[0])
-    s.restart([1], H0[0], T0)
+        first.append(snap(0))
+    assert max(f["contact"][CI.F_n] for f in first[:40]) > 1.0  # it pushed the wall
+    assert first[0]["env"][E.wall] == 1.0 and first[60]["env"][E.wall] == 0.0  # withdrawn
+    s.restart([1], H0, T0)
     assert s.ticks.tolist() == [60, 0]
-    again = [s.H[1]]
-    for _ in range(60):
-        s.step()
-        again.append(s.H[1])
-    np.testing.assert_array_equal(np.array(again), np.array(first))
-    assert not np.array_equal(s.H[0], s.H[1])  # vehicle 0 went on
+    for k in range(61):
+        got = snap(1)
+        for name, a in first[k].items():
+            np.testing.assert_array_equal(got[name], a, err_msg=f"tick {k}, {name}")
+        if k < 60:
+            s.step()
     with pytest.raises(ValueError, match="restarted vehicles"):
         s.result()
 
@@ -152,8 +177,16 @@ def test_session_refusals_are_one_clear_line():
     s = _sim("free-flight")[0].start()
     with pytest.raises(ValueError, match="indices"):
         s.restart([5])
+    with pytest.raises(ValueError, match="parameters must have shape"):
+        s.set_params(np.zeros(3))
     with pytest.raises(ValueError, match="parameters must be finite"):
-        s.set_params(np.full(3, np.nan))
+        s.set_params(np.full_like(s.params[0], np.nan))
+    with pytest.raises(ValueError, match=r"H0 must be one pose \(4, 4\) or one per vehicle"):
+        s.restart([0], np.stack([np.eye(4)] * 2))
+    with pytest.raises(ValueError, match="T0 must be finite"):
+        s.restart([0], None, np.full(6, np.nan))
+    with pytest.raises(ValueError, match="ticks per step"):
+        s.step(1.5)
     with pytest.raises(ValueError, match="reference"):
         s.set_reference(np.ones((4, 4)))
     with pytest.raises(ValueError, match="at least one step"):

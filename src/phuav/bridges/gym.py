@@ -20,7 +20,8 @@ Hover, the end-effector tip for WallPush) ::
 
     [0:3]    e_p   CS position minus set-point position, Ψ_I (m), estimated
     [3:12]   R     attitude R^I_B, row-major, estimated
-    [12:15]  e_R   attitude error log(R_Dᵀ R) (rad), estimated
+    [12:15]  e_R   attitude error log(R_Dᵀ R_CS) (rad, R_CS the CS frame's attitude),
+                   estimated
     [15:21]  T     body twist (ω rad/s, v m/s), estimated
     [21:27]  W_s   sensed wrench on the vehicle (τ N m, f N), Ψ_B at the CoM
                    (zeros without a force sensor)
@@ -30,8 +31,9 @@ Hover, the end-effector tip for WallPush) ::
 **Actions** (float32 in [−1, 1]), by ``action=``:
 
 * ``"wrench"`` (6): the desired body wrench (τ, f) = a ⊙ ``wrench_scale``,
-  Ψ_B at the CoM; ``wrench_scale`` is, per axis, the largest magnitude the
-  rotors can produce along it alone (from M and the thrust limits).  The
+  Ψ_B at the CoM; ``wrench_scale`` is, per axis j, the largest |W_j| of any
+  thrusts within their limits (the other components free: not a pure-axis
+  reach, which is 0 for most axes of a vehicle that must also hover).  The
   allocation clips it as it clips any controller's.  No gravity compensation
   is added: the policy holds the vehicle up.
 * ``"residual"`` (9): the EB-PBC of the task runs, and the action reshapes it:
@@ -70,9 +72,9 @@ try:
     from gymnasium.utils import seeding
     from gymnasium.vector import AutoresetMode, VectorEnv
     from gymnasium.vector.utils import batch_space
-except ModuleNotFoundError:  # pragma: no cover - the message is tested in a subprocess
+except ImportError:  # missing, or older than 1.1 (no AutoresetMode): tested in a subprocess
     raise ModuleNotFoundError(
-        'the Gymnasium environments need the gym extra: pip install "phuav[gym]"'
+        'the Gymnasium environments need the gym extra (gymnasium >= 1.1): pip install "phuav[gym]"'
     ) from None
 
 from numba import njit
@@ -81,7 +83,7 @@ from phuav._jit import JIT
 from phuav.control.commanded import CommandedWrench
 from phuav.control.ebpbc import EBPBC, PARAMS
 from phuav.lie import se3
-from phuav.lie.se3 import _mul4_into, _so3_exp_into, _so3_log_into
+from phuav.lie.se3 import _mul4_into, _pose_error_into, _so3_exp_into
 from phuav.model.environment import Environment
 from phuav.model.sensing import Sensing, Timing
 from phuav.model.vehicle import Multirotor
@@ -142,12 +144,39 @@ class Task:
 
     def __post_init__(self):
         object.__setattr__(self, "setpoint", se3.check_pose(self.setpoint, "setpoint").copy())
-        if not (np.isfinite(self.episode_s) and self.episode_s > 0):
+        if not isinstance(self.controller, EBPBC):
             raise ValueError(
-                f"episode_s must be a positive number of seconds; got {self.episode_s}"
+                "Task.controller must be a phuav EBPBC (the law the residual actions reshape, "
+                "whose centre of stiffness the task is about); got "
+                f"{type(self.controller).__name__}"
             )
-        if self.target_force is not None and self.environment.wall is None:
-            raise ValueError("target_force needs a wall in the environment (a contact task)")
+        if not isinstance(self.vehicle, Multirotor):
+            raise ValueError(f"Task.vehicle must be a phuav Multirotor; got {self.vehicle!r}")
+        for name, lo, hi in (("episode_s", 0.0, np.inf), ("max_error_m", 0.0, np.inf),
+                             ("max_tilt_deg", 0.0, 180.0), ("offset_m", 0.0, 10.0),
+                             ("offset_rad", 0.0, np.pi)):  # fmt: skip
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float, np.floating)) and not isinstance(v, bool)
+                    and np.isfinite(v) and lo < v <= hi):  # fmt: skip
+                raise ValueError(f"{name} must be a number in ({lo:g}, {hi:g}]; got {v!r}")
+        for name, size in (("start_offset_m", 3), ("start_rpy_deg", 3), ("start_twist", 6),
+                           ("start_shift", 3)):  # fmt: skip
+            v = np.asarray(getattr(self, name), dtype=np.float64)
+            if v.shape != (size,) or not np.all(np.isfinite(v)):
+                raise ValueError(
+                    f"{name} must be {size} finite numbers; got {getattr(self, name)!r}"
+                )
+            if name != "start_shift" and np.any(v < 0):
+                raise ValueError(f"{name} must be >= 0 (a half-width); got {getattr(self, name)!r}")
+        if self.target_force is not None:
+            if self.environment.wall is None:
+                raise ValueError("target_force needs a wall in the environment (a contact task)")
+            f = np.asarray(self.target_force, dtype=np.float64)
+            if f.shape != (2,) or not np.all(np.isfinite(f)) or not (0 <= f[0] <= f[1]):
+                raise ValueError(
+                    "target_force must be (lo, hi) in N with 0 <= lo <= hi; "
+                    f"got {self.target_force!r}"
+                )
 
 
 def observation_names(task: Task) -> list[str]:
@@ -163,7 +192,8 @@ def observation_names(task: Task) -> list[str]:
 
 
 def wrench_scale(vehicle: Multirotor) -> np.ndarray:
-    """(6,) per axis, the largest |W_j| the rotors can produce along axis j alone."""
+    """(6,) per axis j, the largest |W_j| = |(M λ)_j| over thrusts λ within their
+    limits, the other components of M λ free."""
     M = vehicle.allocation_matrix
     lo, hi = vehicle.thrust_min, vehicle.thrust_max
     top = np.sum(np.maximum(M * lo, M * hi), axis=1)
@@ -179,31 +209,27 @@ def wrench_scale(vehicle: Multirotor) -> np.ndarray:
 @njit(**JIT)
 def _observe_kernel(inp, wr, geo, target, lim, out):
     """Observations (module docstring) of every vehicle into ``out`` (N, n_obs),
-    clipped to ±``lim``; ``geo`` = (H_B_CS, H_D, omega_max, stopped)."""
-    H_B_CS, H_D, omega_max, stopped = geo
+    clipped to ±``lim``; ``geo`` = (H_B_CS, H_D, omega_max, diverged): a
+    diverged vehicle's row is zeros."""
+    H_B_CS, H_D, omega_max, diverged = geo
     N, n_obs = out.shape
     n = wr.shape[1]
     Hc = np.empty((4, 4))
-    Re = np.empty((3, 3))
+    e = np.empty(3)
     w = np.empty(3)
     for i in range(N):
         rec = inp[i, 0]
         row = out[i]
-        if stopped[i]:
+        if diverged[i]:
             row[:] = 0.0
             continue
         _mul4_into(rec.H, H_B_CS, Hc)
+        _pose_error_into(Hc, H_D, e, w)
         for a in range(3):
-            row[a] = Hc[a, 3] - H_D[a, 3]
+            row[a] = e[a]
+            row[12 + a] = w[a]
             for b in range(3):
                 row[3 + 3 * a + b] = rec.H[a, b]
-                s = 0.0
-                for c in range(3):
-                    s += H_D[c, a] * Hc[c, b]
-                Re[a, b] = s
-        _so3_log_into(Re, w)
-        for a in range(3):
-            row[12 + a] = w[a]
         for a in range(6):
             row[15 + a] = rec.T[a]
             row[21 + a] = rec.W_s[a]
@@ -222,21 +248,21 @@ def _observe_kernel(inp, wr, geo, target, lim, out):
 def _score_kernel(bt_parts, geo, target, cfg, r, term, trunc):
     """Rewards ``r``, terminations and truncations of every vehicle's true state.
 
-    bt_parts = (H, contact normal force, Yr, ticks, stopped); geo = (H_B_CS, H_D,
+    bt_parts = (H, contact normal force, Yr, ticks, diverged); geo = (H_B_CS, H_D,
     wall normal); cfg = (dt, max_error_m, cos(max_tilt), max_ticks, has_target,
-    YR.sat_lo, YR.sat_hi)."""
-    H, F_n, Yr, ticks, stopped = bt_parts
+    YR.sat_lo, YR.sat_hi).  A diverged vehicle (or a non-finite pose) is
+    terminated with reward 0."""
+    H, F_n, Yr, ticks, diverged = bt_parts
     H_B_CS, H_D, n_w = geo
     dt, max_err, cos_tilt, max_ticks = cfg[0], cfg[1], cfg[2], cfg[3]
     has_target = cfg[4] > 0.5
     lo, hi = int(cfg[5]), int(cfg[6])
     n = Yr.shape[2]
     Hc = np.empty((4, 4))
-    Re = np.empty((3, 3))
     w = np.empty(3)
     e = np.empty(3)
     for i in range(H.shape[0]):
-        ok = not stopped[i]
+        ok = not diverged[i]
         for a in range(4):
             for b in range(4):
                 ok = ok and np.isfinite(H[i, a, b])
@@ -246,14 +272,7 @@ def _score_kernel(bt_parts, geo, target, cfg, r, term, trunc):
             trunc[i] = False
             continue
         _mul4_into(H[i], H_B_CS, Hc)
-        for a in range(3):
-            e[a] = Hc[a, 3] - H_D[a, 3]
-            for b in range(3):
-                s = 0.0
-                for c in range(3):
-                    s += H_D[c, a] * Hc[c, b]
-                Re[a, b] = s
-        _so3_log_into(Re, w)
+        _pose_error_into(Hc, H_D, e, w)
         theta = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
         dist = np.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
         sat = 0.0
@@ -388,9 +407,7 @@ class _Batch:
         rpy = np.deg2rad(rng.uniform(-1, 1, (m, 3)) * np.asarray(t.start_rpy_deg))
         tw = rng.uniform(-1, 1, (m, 6)) * np.asarray(t.start_twist)
         f = rng.uniform(*t.target_force, m) if t.target_force is not None else np.zeros(m)
-        from scipy.spatial.transform import Rotation
-
-        R = Rotation.from_euler("ZYX", rpy[:, ::-1]).as_matrix()  # yaw, pitch, roll
+        R = se3.rpy_to_R(rpy[:, 0], rpy[:, 1], rpy[:, 2])
         H_cs = np.broadcast_to(np.eye(4), (m, 4, 4)).copy()
         H_cs[:, :3, :3] = t.setpoint[:3, :3] @ R
         H_cs[:, :3, 3] = t.setpoint[:3, 3] + np.asarray(t.start_shift) + off
@@ -400,7 +417,15 @@ class _Batch:
     def act(self, a, idx=None):
         """Apply actions ``a`` (N or len(idx), n_act) to vehicles ``idx`` (default all)."""
         m = self.N if idx is None else idx.size
-        a = np.asarray(a, dtype=np.float64).reshape(m, self.n_act)
+        a = np.asarray(a, dtype=np.float64)
+        if a.size != m * self.n_act:
+            one = f"({self.n_act},)" if self.N == 1 else f"({self.N}, {self.n_act})"
+            raise ValueError(
+                f"action must have shape {one} ({self.action} actions); got shape {a.shape}"
+            )
+        a = a.reshape(m, self.n_act)
+        if not np.all(np.isfinite(a)):
+            raise ValueError("action must be finite; got NaN or inf (actions are in [-1, 1])")
         s = self.session
         if self.action == "wrench":
             s.set_params(np.clip(a, -1.0, 1.0) * self.scale, idx)
@@ -415,7 +440,7 @@ class _Batch:
     # ------------------------------------------------------------ reading
     def observe(self) -> np.ndarray:
         bt = self.session.batch
-        geo = (self.H_B_CS, self.task.setpoint, self.omega_max, self.session.stopped)
+        geo = (self.H_B_CS, self.task.setpoint, self.omega_max, self.session.diverged)
         _observe_kernel(bt.inp, bt.wr, geo, self.target, self.lim, self.obs)
         return self.obs.astype(np.float32)
 
@@ -423,13 +448,21 @@ class _Batch:
         """Rewards, terminations, truncations and info of the vehicles' true state."""
         s = self.session
         bt = s.batch
-        stopped = s.stopped
+        diverged = s.diverged
         f_n = s.contact_force
-        parts = (bt.H, f_n, bt.Yr, s.ticks, stopped)
+        parts = (bt.H, f_n, bt.Yr, s.ticks, diverged)
         geo = (self.H_B_CS, self.task.setpoint, self.wall_n)
         _score_kernel(parts, geo, self.target, self.cfg, self.r, self.term, self.trunc)
-        info = {"contact_force": f_n, "saturated": s.saturated.sum(axis=1), "diverged": stopped}
+        info = {"contact_force": f_n, "saturated": s.saturated.sum(axis=1), "diverged": diverged}
         return self.r.copy(), self.term.copy(), self.trunc.copy(), info
+
+    def vector_info(self, info: dict) -> dict:
+        """``info`` in Gymnasium's vector convention: each key with its ``_key``
+        mask (here every environment has every key)."""
+        out = dict(info)
+        for k in info:
+            out["_" + k] = np.ones(self.N, dtype=bool)
+        return out
 
     def close(self):
         if self.session is not None:
@@ -498,7 +531,7 @@ class PhuavVectorEnv(VectorEnv):
         r, term, trunc, info = b.score()
         r[done], term[done], trunc[done] = 0.0, False, False
         self._finished = term | trunc
-        return obs, r, term, trunc, info
+        return obs, r, term, trunc, b.vector_info(info)
 
     def close_extras(self, **kwargs):
         self._b.close()

@@ -172,6 +172,19 @@ def _so3_log_into(R, w):
     w[2] = th * a2 / n
 
 
+@core
+def _pose_error_into(H, H_D, e_p, e_R):
+    """The error of pose H from the set-point H_D: ``e_p = p − p_D`` (in the
+    frame both are given in) and ``e_R = log(R_Dᵀ R)`` (rad, in Ψ_D's axes)."""
+    for a in range(3):
+        e_p[a] = H[a, 3] - H_D[a, 3]
+    Re = local((3, 3))
+    for a in range(3):
+        for b in range(3):
+            Re[a, b] = H_D[0, a] * H[0, b] + H_D[1, a] * H[1, b] + H_D[2, a] * H[2, b]
+    _so3_log_into(Re, e_R)
+
+
 # ----------------------------------------------------------------- 4x4 cores
 @inline_core
 def _se3_exp_into(T, H):

@@ -327,21 +327,26 @@ class GustState:
 
     The update runs in the compiled loop (:func:`_gust_advance`); this holds
     the initial gusts (drawn from the stationary N(0, σ²)), the filter's
-    coefficients and the generator, which draws (N, 3) per tick.
+    coefficients and the vehicles' generators ``rngs`` (one each), which draw
+    3 numbers per vehicle and tick.
     """
 
-    def __init__(self, wind: Wind | None, n: int, dt: float, rng: np.random.Generator):
+    def __init__(self, wind: Wind | None, n: int, dt: float, rngs):
         self.wind = wind
-        self.rng = rng
+        self.rngs = list(rngs)
         self.u = np.zeros((n, 3))
         self.mean = np.zeros(3) if wind is None else np.asarray(wind.mean, dtype=np.float64)
         self.active = wind is not None and wind.gust_std > 0
         self.a = 1.0
         self.b = 0.0
         if self.active:
-            self.u = wind.gust_std * rng.standard_normal((n, 3))
+            self.u = self.stationary(self.rngs)
             self.a = float(np.exp(-dt / wind.correlation_time))
             self.b = wind.gust_std * float(np.sqrt(1.0 - self.a**2))
+
+    def stationary(self, rngs) -> np.ndarray:
+        """(len(rngs), 3) gusts drawn from the stationary N(0, σ²), one per generator."""
+        return self.wind.gust_std * np.stack([g.standard_normal(3) for g in rngs])
 
     @property
     def n_kinds(self) -> int:
@@ -359,14 +364,14 @@ class SensorState:
     """The wall sensor's settings for N vehicles: bias, noise streams, filter.
 
     The reading itself is :func:`_sensor_read_into`, run by the compiled loop;
-    the generator draws, per tick, torque noise then force noise, each (N, 3),
-    for the noises that are on.
+    each vehicle's generator (``rngs``, one each) draws, per tick, torque noise
+    then force noise, 3 numbers each, for the noises that are on.
     """
 
-    def __init__(self, wall: Wall | None, n: int, dt: float, rng: np.random.Generator):
+    def __init__(self, wall: Wall | None, n: int, dt: float, rngs):
         self.wall = wall
         self.sensor = wall.sensor if wall is not None else ForceSensor(0.0, torque_noise_std=0.0)
-        self.rng = rng
+        self.rngs = list(rngs)
         s = self.sensor
         fc = s.cutoff_hz
         self.alpha = 1.0 if fc <= 0 else 1.0 - float(np.exp(-2 * np.pi * fc * dt))

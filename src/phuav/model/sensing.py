@@ -156,13 +156,13 @@ class Estimator:
     """The estimator's settings for N vehicles: delay in ticks and noise streams.
 
     The estimate itself is :func:`_measure_into`, run by the compiled loop; the
-    simulator draws the noise from the seeded generator ``rng``, a block of
-    ticks at a time (per tick: attitude, position, gyro, velocity, each (N, 3),
-    for the noises that are on).
+    simulator draws the noise from each vehicle's seeded generator (``rngs``,
+    one each), a block of ticks at a time (per tick: attitude, position, gyro,
+    velocity, 3 numbers each, for the noises that are on).
     """
 
-    def __init__(self, sensing: Sensing, control_dt: float, rng: np.random.Generator):
-        self.rng = rng
+    def __init__(self, sensing: Sensing, control_dt: float, rngs):
+        self.rngs = list(rngs)
         self.delay = int(round(sensing.latency / control_dt))
         s = sensing
         self.sig = np.array(

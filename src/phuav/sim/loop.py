@@ -30,8 +30,8 @@ The arrays travel in named tuples of batch arrays (N vehicles, n rotors, all
 C-ordered float64 unless said): :class:`Batch` (state and per-tick outputs),
 :class:`Params`, :class:`Logs` and :class:`Refs`; every packed row has a
 declared :class:`~phuav._layout.Layout` below.  ``gp`` (:data:`SETTINGS`) holds
-the loop's settings, ``noise`` (B, n_kinds, N, 3) a block's standard-normal
-draws.
+the loop's settings, ``noise`` (N, B, n_kinds, 3) a block's standard-normal
+draws (each vehicle's own: :func:`phuav.sim.simulator.vehicle_streams`).
 """
 
 from __future__ import annotations
@@ -468,7 +468,7 @@ def _run_vehicle(i, k0, k1, refs, noise, bt, pr, fns, gp, lg):
     v, q = _one(i, bt, pr, wk)
     for k in range(k0, k1):
         kr = k if refs.H.shape[0] > 1 else 0
-        nz = noise[k - k0, :, i]
+        nz = noise[i, k - k0]
         _tick_begin(k, refs.H[kr, ir], refs.tw[kr, ir], v, q, fns, gp, nz)
         _tick_law(v, q, fns, gp)
         st = _tick_end(k, i, st, v, q, fns, gp, nz, lg)
@@ -579,7 +579,7 @@ def _begin(k, b, refs, noise, bt, pr, fns, gp):
             continue
         v, q = _one(i, bt, pr, bt.Yr[i])  # no physics here: any 2-D array for wk
         ir = i if refs.H.shape[1] > 1 else 0
-        _tick_begin(k, refs.H[0, ir], refs.tw[0, ir], v, q, fns, gp, noise[b, :, i])
+        _tick_begin(k, refs.H[0, ir], refs.tw[0, ir], v, q, fns, gp, noise[i, b])
 
 
 @njit(**JIT)
@@ -601,7 +601,7 @@ def _end(k, b, noise, bt, pr, fns, gp, lg):
             continue
         wk = np.empty((K.WK_SIZE, bt.wr.shape[1]))
         v, q = _one(i, bt, pr, wk)
-        bt.status[i] = _tick_end(k, i, bt.status[i], v, q, fns, gp, noise[b, :, i], lg)
+        bt.status[i] = _tick_end(k, i, bt.status[i], v, q, fns, gp, noise[i, b], lg)
 
 
 # ------------------------------------------------------------ a Session's drivers
@@ -627,10 +627,10 @@ def _session_vehicle(i, k0, k1, refs, noise, bt, pr, fns, gp, lg):
     o = int(v.S[S.k0])
     for k in range(k0, k1):
         _tick_law(v, q, fns, gp)
-        st = _tick_end(k - o, i, st, v, q, fns, gp, noise[k - k0, :, i], lg)
+        st = _tick_end(k - o, i, st, v, q, fns, gp, noise[i, k - k0], lg)
         if v.S[S.stop] >= 0:
             break
-        nz = noise[k + 1 - k0, :, i]
+        nz = noise[i, k + 1 - k0]
         _tick_begin(k + 1 - o, refs.H[0, ir], refs.tw[0, ir], v, q, fns, gp, nz)
     return st
 
@@ -649,12 +649,12 @@ def _session_block(span, refs, noise, bt, pr, fns, gp, lg):
 @njit(**JIT)
 def _session_begin(idx, k, refs, noise, bt, pr, fns, gp):
     """:func:`_tick_begin` of global tick k for vehicles ``idx`` (their own tick
-    k − k0: 0 for a vehicle that starts now); ``noise`` (1, n_kinds, N, 3)."""
+    k − k0: 0 for a vehicle that starts now); ``noise`` (N, 1, n_kinds, 3)."""
     for i in idx:
         v, q = _one(i, bt, pr, bt.Yr[i])
         ir = i if refs.H.shape[1] > 1 else 0
         kl = k - int(v.S[S.k0])
-        _tick_begin(kl, refs.H[0, ir], refs.tw[0, ir], v, q, fns, gp, noise[0, :, i])
+        _tick_begin(kl, refs.H[0, ir], refs.tw[0, ir], v, q, fns, gp, noise[i, 0])
 
 
 @njit(**JIT)

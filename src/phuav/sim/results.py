@@ -20,7 +20,7 @@ from numba import njit
 from phuav._jit import JIT, core, local
 from phuav._layout import Layout
 from phuav.lie import se3
-from phuav.lie.se3 import _so3_log_into
+from phuav.lie.se3 import _pose_error_into
 from phuav.model.dynamics import _kinetic_into
 from phuav.model.environment import E_SIZE, E, _gap, _wall_withdrawn
 from phuav.model.vehicle import per_vehicle
@@ -711,17 +711,10 @@ def _stats_update(st, sat_time, t, H_CS, HID, force, sat_lo, sat_hi, w, has_bal,
     HID: |p_CS − p_D| and the angle of R_Dᵀ R_CS (degrees); a rotor counts
     as saturated for ``w`` seconds when either flag is set.
     """
-    e_pos = 0.0
-    for a in range(3):
-        d = H_CS[a, 3] - HID[a, 3]
-        e_pos += d * d
-    e_pos = math.sqrt(e_pos)
-    Re = local((3, 3))
-    for a in range(3):
-        for b in range(3):
-            Re[a, b] = HID[0, a] * H_CS[0, b] + HID[1, a] * H_CS[1, b] + HID[2, a] * H_CS[2, b]
+    d = local(3)
     r = local(3)
-    _so3_log_into(Re, r)
+    _pose_error_into(H_CS, HID, d, r)
+    e_pos = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     e_att = math.degrees(math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]))
     st[ST.max_pos] = _nanmax(st[ST.max_pos], e_pos)
     st[ST.max_att] = _nanmax(st[ST.max_att], e_att)

@@ -77,7 +77,7 @@ from phuav.sim import kernel as K
 from phuav.sim import loop as L
 from phuav.sim.results import Result, RunStats, energy_constants
 
-__all__ = ["Session", "Simulator", "simulate_closed_loop"]
+__all__ = ["Session", "Simulator", "simulate_closed_loop", "vehicle_streams"]
 
 Reference = Callable[[float], np.ndarray]
 
@@ -160,7 +160,12 @@ class Simulator:
         or "priority-force" (the same, force first).
     gravity : m/s², default the controller's ``g`` if it has one, else
         :data:`~phuav.model.constants.GRAVITY`.
-    seed : seeds every random stream (gusts, sensor noise).
+    seed : seeds every random stream (gusts, sensor noise): a whole number >= 0,
+        or one per vehicle.  Each vehicle has its own streams
+        (:func:`vehicle_streams`): with one seed s, vehicle i's come from
+        (s, i); with one seed per vehicle, vehicle i's from (seed[i], 0), so a
+        batch gives each vehicle the numbers it gets alone with its seed, bit for
+        bit, whatever the batch size and its neighbours.
     """
 
     vehicle: Multirotor | Sequence[Multirotor]
@@ -173,7 +178,7 @@ class Simulator:
     n: int | None = None
     allocation_model: Multirotor | None = None
     gravity: float | None = None
-    seed: int = 0
+    seed: int | Sequence[int] = 0
     parallel: bool | None = None
     allocation: str = "clip"
 
@@ -203,6 +208,7 @@ class Simulator:
                     "allocation model must have the same rotors; use one rotor count"
                 )
         check_allocation_mode(self.allocation, vs[0].n_rotors)
+        self._seeds = _vehicle_seeds(self.seed, N)
         self._specs, self._python = _controller_specs(self.controller, N)
         if self.ideal and self._specs is None:
             raise ValueError(
@@ -386,23 +392,13 @@ class Simulator:
         N = self.N
         tm = self.timing
         dt_c = tm.control_dt
-        # order="C": a copy of a broadcast view would otherwise put the vehicle index
-        # innermost, which compiles a second, slower kernel layout
-        H = np.array(
-            np.broadcast_to(se3.check_pose(np.eye(4) if H0 is None else H0, "H0"), (N, 4, 4)),
-            order="C",
-        )
-        T0 = np.zeros(6) if T0 is None else np.asarray(T0, dtype=np.float64)
-        if T0.shape[-1:] != (6,) or not np.all(np.isfinite(T0)):
-            raise ValueError(f"T0 must be finite with shape (..., 6); got shape {T0.shape}")
-        T0 = np.array(np.broadcast_to(T0, (N, 6)), order="C")
         if self.gravity is not None:
             g = float(self.gravity)
         else:
             g = float(getattr(self.controller, "g", GRAVITY))
         veh, rot = K.pack_vehicles(self.vehicles, g)
         I6 = per_vehicle(self.vehicles, lambda v: v.inertia)
-        P = np.ascontiguousarray(np.einsum("nij,nj->ni", I6, T0))
+        H, P = _initial_state(H0, T0, I6)
         am = self.vehicles if self.allocation_model is None else [self.allocation_model] * N
         alm = allocation_rows(
             per_vehicle(am, lambda v: v.allocation_matrix),
@@ -431,11 +427,10 @@ class Simulator:
             has_energy = False
         env = np.broadcast_to(self.environment.params(), (N, E_SIZE)).copy()
         env0 = env.copy()  # the loop withdraws a wall at its `until`: keep the start
-        rng = np.random.default_rng(self.seed)
-        rng_wind, rng_sense, rng_force = rng.spawn(3)
-        gust = GustState(self.environment.wind, N, dt_c, rng_wind)
-        fsensor = SensorState(self.environment.wall, N, dt_c, rng_force)
-        est = Estimator(self.sensing, dt_c, rng_sense)
+        gens = [vehicle_streams(s, i) for s, i in self._seeds]
+        gust = GustState(self.environment.wind, N, dt_c, [g[0] for g in gens])
+        fsensor = SensorState(self.environment.wall, N, dt_c, [g[2] for g in gens])
+        est = Estimator(self.sensing, dt_c, [g[1] for g in gens])
 
         # the loop's settings (phuav.sim.loop.SETTINGS)
         gp = np.zeros(L.SETTINGS.size)
@@ -511,7 +506,7 @@ class Simulator:
             streams=streams, n_kinds=sum(st.n_kinds for st in streams), est=est, stats=stats,
             times=times, refs=refs, I6=I6, veh=veh, env0=env0, cm=cm, compiled=compiled,
             has_energy=has_energy, state_names=state_names, log_every=log_every,
-            summary_only=summary_only, gust=gust,
+            summary_only=summary_only, gust=gust, restart_rngs=[g[3] for g in gens],
         )  # fmt: skip
 
     def _finish(self, r: _Run, duration: float) -> Result:
@@ -576,14 +571,60 @@ class _Run:
     log_every: int
     summary_only: bool
     gust: GustState
+    restart_rngs: list
 
     def draw(self, n: int) -> np.ndarray:
-        """The standard-normal draws of the next ``n`` ticks, (n, n_kinds, N, 3):
-        each stream draws, tick by tick, (N, 3) per noise kind that is on."""
-        parts = [
-            st.rng.standard_normal((n, st.n_kinds, self.N, 3)) for st in self.streams if st.n_kinds
-        ]
-        return np.concatenate(parts, axis=1) if parts else np.zeros((n, 0, self.N, 3))
+        """The standard-normal draws of the next ``n`` ticks, (N, n, n_kinds, 3):
+        each vehicle's stream of each kind of noise (estimate, gusts, wall
+        sensor) draws, tick by tick, 3 numbers per noise that is on."""
+        out = np.empty((self.N, n, self.n_kinds, 3))
+        a = 0
+        for st in self.streams:
+            if st.n_kinds:
+                b = a + st.n_kinds
+                for i, g in enumerate(st.rngs):
+                    out[i, :, a:b] = g.standard_normal((n, st.n_kinds, 3))
+                a = b
+        return out
+
+
+#: The spawn key that marks a vehicle's seed sequence (vehicle i >= 1 of a run).
+_VEHICLE_KEY = 0x7E41C1E
+
+
+def vehicle_streams(seed: int, index: int) -> list[np.random.Generator]:
+    """The random generators of vehicle ``index`` of a run seeded ``seed``: its
+    wind gusts, estimate noise, wall-sensor noise and (a :class:`Session`'s)
+    restarts, in that order.
+
+    They are the children of ``SeedSequence(seed)`` for vehicle 0 (a single
+    run's streams) and of ``SeedSequence(seed, spawn_key=(_VEHICLE_KEY, index))``
+    for the others: independent of the batch size and of the other vehicles.
+    """
+    root = np.random.SeedSequence(seed)
+    if index:
+        root = np.random.SeedSequence(seed, spawn_key=(_VEHICLE_KEY, int(index)))
+    return [np.random.Generator(np.random.PCG64(c)) for c in root.spawn(4)]
+
+
+def _vehicle_seeds(seed, N: int) -> list[tuple[int, int]]:
+    """(seed, stream index) of each vehicle, or one clear error."""
+
+    def whole(x):
+        return (
+            not isinstance(x, (bool, np.bool_))
+            and isinstance(x, (int, np.integer, float, np.floating))
+            and float(x).is_integer()
+            and x >= 0
+        )
+
+    if whole(seed):
+        return [(int(seed), i) for i in range(N)]
+    if isinstance(seed, (list, tuple, np.ndarray)) and len(seed) == N and all(map(whole, seed)):
+        return [(int(s), 0) for s in seed]
+    raise ValueError(
+        f"seed must be a whole number >= 0 or one per vehicle ({N} of them); got {seed!r}"
+    )
 
 
 #: A Session's run has no end of its own (its caller stops it, :meth:`Session.result`).
@@ -624,9 +665,7 @@ class Session:
         self._x0 = bt.x.copy()
         self._S0 = bt.S.copy()
         self._ST0 = bt.ST.copy()
-        wind = sim.environment.wind
-        self._gust_std = wind.gust_std if r.gust.active else 0.0
-        self._rng = np.random.default_rng([int(sim.seed), 0x5E55])  # restarts' gusts
+        self._ahead = r.draw(0)  # noise drawn ahead, a chunk of ticks at a time (N, ·, ·, 3)
         if threads is None:
             import numba
 
@@ -637,7 +676,7 @@ class Session:
             from concurrent.futures import ThreadPoolExecutor
 
             self._pool = ThreadPoolExecutor(threads, thread_name_prefix="phuav-session")
-        self._noise = r.draw(1)  # tick 0's draws
+        self._noise = self._take(1)  # tick 0's draws
         self._begin(np.arange(N))
 
     # ------------------------------------------------------------ stepping
@@ -649,16 +688,29 @@ class Session:
         """Advance every running vehicle by ``n`` controller ticks (law, allocation,
         physics, then the next tick's measurement)."""
         self._check_open()
+        if isinstance(n, bool) or not float(n).is_integer() or n < 1:
+            raise ValueError(f"n (ticks per step) must be a whole number >= 1; got {n!r}")
         n = int(n)
-        if n < 1:
-            raise ValueError(f"n (ticks per step) must be a whole number >= 1; got {n}")
         r = self._r
-        noise = np.concatenate([self._noise, r.draw(n)])  # the rows of ticks k .. k + n
+        noise = np.concatenate([self._noise, self._take(n)], axis=1)  # ticks k .. k + n
         L.session_block(
             self.k, self.k + n, r.refs, noise, r.bt, r.pr, r.fn_tuple, r.gp, r.lg, self._pool
         )
-        self._noise = np.ascontiguousarray(noise[-1:])
+        self._noise = np.ascontiguousarray(noise[:, -1:])
         self.k += n
+
+    #: ticks of noise drawn ahead at once: each vehicle's generators are called
+    #: once per chunk, not once per step (the numbers do not depend on it)
+    AHEAD = 64
+
+    def _take(self, n: int) -> np.ndarray:
+        """The draws of the next ``n`` ticks, (N, n, n_kinds, 3)."""
+        if self._ahead.shape[1] < n:
+            more = self._r.draw(max(self.AHEAD, n - self._ahead.shape[1]))
+            self._ahead = np.concatenate([self._ahead, more], axis=1)
+        out = np.ascontiguousarray(self._ahead[:, :n])
+        self._ahead = self._ahead[:, n:]
+        return out
 
     def restart(self, idx, H0=None, T0=None) -> None:
         """Start vehicles ``idx`` again at pose H0 (len(idx) or 1, 4, 4) and twist
@@ -669,21 +721,15 @@ class Session:
         if idx.size == 0:
             return
         r, bt = self._r, self._r.bt
-        m = idx.size
-        H = se3.check_pose(np.eye(4) if H0 is None else H0, "H0")
-        T = np.zeros(6) if T0 is None else np.asarray(T0, dtype=np.float64)
-        if T.shape[-1:] != (6,) or not np.all(np.isfinite(T)):
-            raise ValueError(f"T0 must be finite with shape (..., 6); got shape {T.shape}")
-        bt.H[idx] = np.broadcast_to(H, (m, 4, 4))
-        bt.P[idx] = np.einsum("nij,nj->ni", r.I6[idx], np.broadcast_to(T, (m, 6)))
+        bt.H[idx], bt.P[idx] = _initial_state(H0, T0, r.I6[idx])
         for a in (bt.wr, bt.acc, bt.held, bt.contact, bt.status, bt.Tt, bt.W, bt.ext, bt.Y,
                   bt.Yr, bt.sat_time, bt.buf):  # fmt: skip
             a[idx] = 0
         bt.inp[idx] = np.zeros((), dtype=bt.inp.dtype)
         bt.S[idx] = self._S0[idx]
         bt.S[idx, L.S.k0] = self.k
-        if self._gust_std > 0:  # a fresh gust from the stationary distribution
-            bt.S[idx, L.STATE.slice("gust")] = self._gust_std * self._rng.standard_normal((m, 3))
+        if r.gust.active:  # a fresh gust, from the vehicle's own restart stream
+            bt.S[idx, L.STATE.slice("gust")] = r.gust.stationary([r.restart_rngs[i] for i in idx])
         bt.ST[idx] = self._ST0[idx]
         bt.x[idx] = self._x0[idx]
         bt.xn[idx] = self._x0[idx]
@@ -707,6 +753,11 @@ class Session:
         r = self._r
         idx = self._indices(idx)
         H = np.asarray(H, dtype=np.float64)
+        if H.shape not in ((4, 4), (idx.size, 4, 4)):
+            raise ValueError(
+                f"reference must be one pose (4, 4) or one per vehicle given ({idx.size}, 4, 4); "
+                f"got shape {H.shape}"
+            )
         if check:
             H = se3.check_pose(H, "reference")
         if H.shape == (self.N, 4, 4) and idx is self._all:
@@ -724,11 +775,13 @@ class Session:
         idx = self._indices(idx)
         P = r.pr.p.shape[1]
         p = np.asarray(p, dtype=np.float64)
-        if p.shape not in ((P,), (idx.size, P)) or not np.all(np.isfinite(p)):
+        if p.shape not in ((P,), (idx.size, P)):
             raise ValueError(
-                f"controller parameters must be finite, shape ({P},) or ({idx.size}, {P}); "
+                f"controller parameters must have shape ({P},) or ({idx.size}, {P}); "
                 f"got shape {p.shape}"
             )
+        if not np.all(np.isfinite(p)):
+            raise ValueError("controller parameters must be finite; got NaN or inf")
         if p.shape == (self.N, P) and idx is self._all:
             full = np.ascontiguousarray(p)
         else:
@@ -813,8 +866,17 @@ class Session:
         return self._r.pr.p.copy()
 
     @property
+    def diverged(self) -> np.ndarray:
+        """(N,) bool, vehicles whose state diverged (status not ok), as soon as the
+        physics finds it; the loop stops stepping them (:attr:`stopped`) at their
+        next tick, and they stay so until restarted."""
+        r = self._r
+        return (r.bt.status != K.ST_OK) | (r.bt.S[:, L.S.stop] >= 0)
+
+    @property
     def stopped(self) -> np.ndarray:
-        """(N,) bool, vehicles whose state diverged (they stay stopped until restarted)."""
+        """(N,) bool, vehicles the loop no longer steps: their state diverged, found
+        at the tick after the physics failed (:attr:`diverged` says it at once)."""
         return self._r.bt.S[:, L.S.stop] >= 0
 
     @property
@@ -825,7 +887,8 @@ class Session:
     # ------------------------------------------------------------ ending
     def result(self) -> Result:
         """End the session at this tick: the :class:`Result` of the run so far
-        (as ``Simulator.run(t, record="summary")``).  Not for a session whose
+        (as ``Simulator.run(t, record="summary")``; its settling time counts from
+        the start, whatever set-points were moved since).  Not for a session whose
         vehicles were restarted, which is no single run."""
         self._check_open()
         if self._restarted:
@@ -837,7 +900,7 @@ class Session:
             raise ValueError("a session's result needs at least one step; call step() first")
         r = self._r
         r.gp[L.G.nticks] = self.k  # this tick is every vehicle's last: logged, no physics
-        noise = np.concatenate([self._noise, np.zeros_like(self._noise)])
+        noise = np.concatenate([self._noise, np.zeros_like(self._noise)], axis=1)
         L.session_block(
             self.k, self.k + 1, r.refs, noise, r.bt, r.pr, r.fn_tuple, r.gp, r.lg, self._pool
         )
@@ -870,6 +933,29 @@ class Session:
         pool = getattr(self, "_pool", None)
         if pool is not None:
             pool.shutdown(wait=False)
+
+
+def _initial_state(H0, T0, I6) -> tuple[np.ndarray, np.ndarray]:
+    """The poses (m, 4, 4) and momenta P = I T (m, 6) of m vehicles (I6 (m, 6, 6))
+    from H0 and the body twists T0, each one for all or one per vehicle; checked."""
+    m = I6.shape[0]
+    H = se3.check_pose(np.eye(4) if H0 is None else H0, "H0")
+    if H.shape not in ((4, 4), (1, 4, 4), (m, 4, 4)):
+        raise ValueError(
+            f"H0 must be one pose (4, 4) or one per vehicle ({m}, 4, 4); got shape {H.shape}"
+        )
+    T = np.zeros(6) if T0 is None else np.asarray(T0, dtype=np.float64)
+    if T.shape not in ((6,), (1, 6), (m, 6)):
+        raise ValueError(
+            f"T0 must be one body twist (6,) or one per vehicle ({m}, 6); got shape {T.shape}"
+        )
+    if not np.all(np.isfinite(T)):
+        raise ValueError("T0 must be finite; got NaN or inf in the initial twist (ω, v)")
+    # order="C": a copy of a broadcast view would otherwise put the vehicle index
+    # innermost, which compiles a second, slower kernel layout
+    H = np.array(np.broadcast_to(H, (m, 4, 4)), order="C")
+    T = np.broadcast_to(T, (m, 6))
+    return H, np.ascontiguousarray(np.einsum("nij,nj->ni", I6, T))
 
 
 def _meta_row(spec: ControllerSpec) -> np.ndarray:

@@ -1,0 +1,97 @@
+"""Per-vehicle random streams (issue [4/6] item 5).
+
+A vehicle's noise (estimate, gusts, wall sensor) depends only on the seed and
+its index: not on the batch size, not on its neighbours, and a batch with one
+seed per vehicle gives each vehicle, bit for bit, its run alone.  The expected
+numbers of the first tick come from numpy's SeedSequence as documented in
+``phuav.sim.simulator.vehicle_streams``, not from the simulator.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+import phuav
+from phuav.app.schema import build
+from phuav.sim.simulator import Simulator
+
+# every noise on: sensing (4 kinds), gusts, the wall sensor (force and torque)
+NOISY = [
+    "reference.keyframes=[{t = 0.0, position = [1.2, 0.0, 1.5]}]",
+    "environment.wind={mean = [0.5, 0.0, 0.0], gust_std = 0.3, correlation_time = 0.5}",
+    "environment.wall.sensor={noise_std = 0.05, torque_noise_std = 0.01, cutoff_hz = 0.0}",
+]
+
+
+def _batch(n, seed, duration=0.6):
+    sc = phuav.scenario("wall-push", NOISY)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim, H0, T0 = build(sc)
+    sim = Simulator(
+        sim.vehicle, sim.controller, reference=sim.reference, environment=sim.environment,
+        timing=sim.timing, sensing=sim.sensing, n=n, seed=seed,
+    )  # fmt: skip
+    return sim.run(duration, H0=H0, T0=T0), sim
+
+
+def _vehicle(res, i):
+    return {k: np.asarray(v)[:, i] for k, v in res.series.items() if k != "t"}
+
+
+def test_a_vehicle_does_not_depend_on_the_batch_size():
+    small, _ = _batch(2, seed=4)
+    large, _ = _batch(5, seed=4)
+    for i in range(2):
+        a, b = _vehicle(small, i), _vehicle(large, i)
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=f"vehicle {i}, {k}")
+    # and the vehicles of a batch do not share their noise
+    x = large.series["ft_meas"]
+    assert not np.array_equal(x[:, 0], x[:, 1])
+
+
+def test_a_batch_of_seeds_is_its_runs_one_by_one():
+    seeds = [7, 8, 9]
+    batch, _ = _batch(3, seed=seeds)
+    for i, s in enumerate(seeds):
+        alone, _ = _batch(1, seed=s)
+        a, b = _vehicle(batch, i), _vehicle(alone, 0)
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=f"seed {s}, {k}")
+
+
+@pytest.mark.parametrize("n, i", [(1, 0), (3, 2)])
+def test_the_first_estimate_is_the_documented_stream(n, i):
+    """Position noise only: vehicle i's estimate at tick 0 is its true position
+    plus σ_p times the first three normals of its estimate stream (the second
+    child of SeedSequence(seed) for vehicle 0, of SeedSequence(seed,
+    spawn_key=(0x7E41C1E, i)) for the others)."""
+    sc = phuav.scenario("free-flight", ["sensing.position_noise=0.01"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim, H0, T0 = build(sc)
+    sim = Simulator(sim.vehicle, sim.controller, reference=sim.reference,
+                    sensing=sim.sensing, n=n, seed=11)  # fmt: skip
+    s = sim.start(H0=H0, T0=T0)
+    H_est, _ = s.estimate()
+    root = np.random.SeedSequence(11)
+    if i:
+        root = np.random.SeedSequence(11, spawn_key=(0x7E41C1E, i))
+    sense = np.random.Generator(np.random.PCG64(root.spawn(4)[1]))
+    expect = H0[:3, 3] + 0.01 * sense.standard_normal(3)
+    np.testing.assert_allclose(H_est[i, :3, 3], expect, rtol=0, atol=1e-15)
+    s.close()
+
+
+@pytest.mark.parametrize(
+    "seed, n", [(-1, 1), (True, 1), (1.5, 1), ([1, 2], 3), ("7", 1), ([1, -2], 2)]
+)
+def test_a_bad_seed_is_one_clear_line(seed, n):
+    sc = phuav.scenario("free-flight")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim, _, _ = build(sc)
+    with pytest.raises(ValueError, match=r"seed must be a whole number >= 0 or one per vehicle"):
+        Simulator(sim.vehicle, sim.controller, n=n, seed=seed)
