@@ -99,6 +99,7 @@ NOT_OFFSETS = {
     "WARM_KERNELS",  # the CLI's test for a warm numba cache
     "_ENDLESS",  # a Session's horizon in ticks (none)
     "_VEHICLE_KEY",  # the spawn key of a vehicle's random streams
+    "MAX_ATTEMPTS",  # a sweep run's tries when its worker dies
 }  # fmt: skip
 
 

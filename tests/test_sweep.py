@@ -409,6 +409,85 @@ def test_free_flight_converges_under_mass_inertia_and_damping_uncertainty(tmp_pa
     assert (df["final_position_error_m"] < offset + 0.01).all()
 
 
+def test_a_batched_chunk_is_its_runs_one_by_one(tmp_path, monkeypatch):
+    """Runs of a chunk that differ only per vehicle share one Simulator call;
+    with per-vehicle random streams their rows are those of the runs alone,
+    bit for bit (tilted hover: gusts, sensing noise and latency on)."""
+    from phuav.sim.simulator import Simulator
+
+    calls = []
+    real = Simulator.run
+
+    def count(self, *a, **k):
+        calls.append(self.N)
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Simulator, "run", count)
+    vary = {
+        "vehicle.mass": "1.5:1.9",
+        "controller.K_t": "scale:0.5:2",
+        "controller.K_d": "scale:0.8:1.2",
+    }
+    kw = dict(seed=5, duration=1.5, workers=1, progress=False)
+    alone = run_sweep("tilted-hover", 6, vary, out=tmp_path / "a", chunk=1, **kw)
+    assert calls.count(1) >= 6 and max(calls) == 1  # (and the sweep's check of the base)
+    calls.clear()
+    batched = run_sweep("tilted-hover", 6, vary, out=tmp_path / "b", chunk=6, **kw)
+    assert calls.count(6) == 1 and calls.count(1) <= 1
+    pd.testing.assert_frame_equal(stable(alone), stable(batched))
+    assert alone["final_position_error_m"].nunique() == 6
+
+
+def test_a_diverged_vehicle_of_a_batch_has_the_row_it_has_alone():
+    import warnings
+
+    from phuav.app.schema import build, load_scenario
+    from phuav.app.sweep.job import _outcome
+    from phuav.sim.simulator import Simulator
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim, H0, _ = build(load_scenario("free-flight"))
+    T0 = np.array([np.zeros(6), [0, 0, 0, 1e200, 0, 0]])  # vehicle 1 cannot be integrated
+    batch = Simulator(sim.vehicle, sim.controller, reference=sim.reference, n=2, seed=[1, 2])
+    res = batch.run(0.5, H0=H0, T0=T0, record="summary")
+    alone = Simulator(sim.vehicle, sim.controller, reference=sim.reference, seed=2)
+    one = alone.run(0.5, H0=H0, T0=T0[1], record="summary")
+    assert res.status_of(1).name != "FINISHED" and res.t[-1] == 0.5
+    row_b, row_a = _outcome(res, 1), _outcome(one)
+    assert row_b["t_end_s"] == row_a["t_end_s"] < 0.5
+    assert row_b.keys() == row_a.keys()
+    for k in row_a:  # equal, NaN where NaN (a diverged run's errors)
+        assert row_b[k] == row_a[k] or (row_a[k] != row_a[k] and row_b[k] != row_b[k]), k
+    assert "batch ran" in res.reason(1) and "batch" not in res.reason(1, alone=True)
+
+
+@pytest.mark.parametrize("always", [False, True], ids=["once", "always"])
+def test_a_dead_local_worker_costs_only_its_chunk(tmp_path, monkeypatch, always):
+    """The worker running run 3 is killed (SIGKILL): once, the sweep runs that
+    chunk again and its table is the undisturbed one; every time, run 3 gets a
+    row saying so after MAX_ATTEMPTS tries and all the others are as undisturbed."""
+    from phuav.app.sweep.runner import KILL_ENV, MAX_ATTEMPTS
+
+    ref = sweep(tmp_path / "ref", n=8, workers=2, chunk=2)
+    once = tmp_path / "killed-once"
+    monkeypatch.setenv(KILL_ENV, "3" if always else f"3:{once}")
+    df = sweep(tmp_path / "hit", n=8, workers=2, chunk=2)
+    assert df["run_id"].tolist() == list(range(8))
+    if not always:
+        assert once.exists()  # the kill did happen
+        pd.testing.assert_frame_equal(stable(df), stable(ref))
+        return
+    bad = df["run_id"] == 3
+    assert df.loc[bad, "status"].item() == "error"
+    assert f"died running it, {MAX_ATTEMPTS} times" in df.loc[bad, "reason"].item()
+    assert not df.loc[bad, "converged"].item()
+    keep = [c for c in ["run_id", "sim_seed", *VARY] if c in df]
+    want = ref.loc[ref["run_id"] == 3, keep].reset_index(drop=True)
+    pd.testing.assert_frame_equal(df.loc[bad, keep].reset_index(drop=True), want)
+    pd.testing.assert_frame_equal(stable(df[~bad]), stable(ref[~bad]), check_dtype=False)
+
+
 # ------------------------------------------------------------------ Dask (last: it leaves threads)
 def test_dask_sweep_survives_a_worker_killed_mid_sweep(tmp_path):
     pytest.importorskip("distributed")
@@ -491,3 +570,18 @@ def test_two_sweeps_into_one_folder_at_once_are_refused(tmp_path):
     rerun = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stderr
     assert len(pd.read_parquet(out / "results.parquet")) == n
+
+
+def test_a_dask_cluster_without_workers_stops_the_sweep_with_one_line(tmp_path, monkeypatch):
+    pytest.importorskip("distributed")
+    from dask.distributed import LocalCluster
+
+    monkeypatch.setenv("PHUAV_DASK_NO_WORKERS_S", "2")
+    cluster = LocalCluster(n_workers=0, host="127.0.0.1", processes=True,
+                           dashboard_address=None)  # fmt: skip
+    try:
+        with pytest.raises(ValueError, match=r"has had no workers for 2 s: the sweep stopped; "
+                                             r"0 of 4 runs are saved"):  # fmt: skip
+            sweep(tmp_path, n=4, scheduler=cluster.scheduler_address, chunk=1, plot=False)
+    finally:
+        cluster.close()

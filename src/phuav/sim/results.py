@@ -221,17 +221,26 @@ class Result:
         """True when every vehicle finished without diverging."""
         return bool(np.all(self.status == K.ST_OK))
 
-    def reason(self, i: int = 0) -> str:
-        """Why vehicle i's run ended, as a sentence."""
+    def end_time(self, i: int = 0) -> float:
+        """The time (s) vehicle i's run ended: the end of the run, or the tick at
+        which its state was found diverged (a batch may have run on)."""
+        if self.status_of(i) is Status.FINISHED:
+            return float(self.t[-1])
+        return float(self.fail_time[i])
+
+    def reason(self, i: int = 0, *, alone: bool = False) -> str:
+        """Why vehicle i's run ended, as a sentence (``alone``: as if it had been
+        run alone, without what the rest of its batch did after)."""
         st = self.status_of(i)
         if st is Status.FINISHED:
             return f"finished at t = {self.t[-1]:.3f} s"
         tf = float(self.fail_time[i])
         later = self.t[-1] > tf + 1e-9
+        kept = tf if alone else float(self.t[-1])
         return f"{st.value} at t = {tf:.3f} s (" + (
             f"logged up to then; the batch ran to t = {self.t[-1]:.3f} s)"
-            if later
-            else f"log kept up to t = {self.t[-1]:.3f} s)"
+            if later and not alone
+            else f"log kept up to t = {kept:.3f} s)"
         )
 
     # ------------------------------------------------------------ tables
@@ -399,8 +408,13 @@ class Result:
             for name in ("log.parquet", "log.mat"):  # a previous run's, not rewritten now
                 if not (tmp / name).exists():
                     (d / name).unlink(missing_ok=True)
+            # on disk before any rename (a power cut must not leave renamed but
+            # empty files), then renamed in, metadata.json last, and the folder synced
+            for p in tmp.iterdir():
+                _fsync(p)
             for p in sorted(tmp.iterdir(), key=lambda p: p.name == "metadata.json"):
                 os.replace(p, d / p.name)
+            _fsync(d)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         return d
@@ -410,6 +424,20 @@ class Result:
         from phuav.app.plotting import plot_overview
 
         return plot_overview(self, vehicle)
+
+
+def _fsync(path) -> None:
+    """Flush a file (or a folder's entries) to the disk, where the OS allows it."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # a folder on a platform or file system that cannot sync one
+        pass
+    finally:
+        os.close(fd)
 
 
 def file_record(path) -> dict:

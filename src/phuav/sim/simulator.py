@@ -305,12 +305,13 @@ class Simulator:
         if fused:
             par = self.parallel if self.parallel is not None else N >= 2
             run_block = L.run_block_parallel if par else L.run_block_serial
-        # ticks per call: bounded by the noise drawn ahead (~32 MB) and by the work
-        # between progress reports (~2e7 vehicle-steps)
+        # ticks per call: bounded by the noise drawn ahead (~128 MB; each vehicle's
+        # generators are called once per block, so a large batch wants long blocks)
+        # and by the work between progress reports (~2e7 vehicle-steps)
         per_tick = max(1, r.n_kinds * 3 * N)
         block = min(
             n_ticks + 1,
-            max(1, 4_000_000 // per_tick),
+            max(1, 16_000_000 // per_tick),
             max(1, 20_000_000 // (N * self.timing.substeps)),
         )
         try:

@@ -106,9 +106,9 @@ def run_sweep_cli(args: argparse.Namespace) -> int:
                 progress=not args.quiet,
                 plot=not args.no_plot,
             )
-        except SweepInterrupted as e:
+        except SweepInterrupted as e:  # its one line says what is saved
             print(f"phuav: {e}", file=sys.stderr)
-            raise
+            return 130
     print(summary_text(df))
     if not args.no_plot:
         print(f"  wrote {Path(out) / 'summary.png'}")

@@ -1,7 +1,10 @@
 """The Dask backend: chunks of run ids submitted to a Dask cluster (``phuav[dask]``).
 
 A worker that dies has its chunks rescheduled by Dask (``retries=2``); the
-parent writes the part files, so the workers need no shared file system.
+parent writes the part files, so the workers need no shared file system.  A
+cluster left with no workers at all for :data:`NO_WORKERS_TIMEOUT_S` seconds
+(``PHUAV_DASK_NO_WORKERS_S`` overrides it) stops the sweep with one line,
+keeping what is done.
 """
 
 from __future__ import annotations
@@ -10,12 +13,17 @@ import hashlib
 import importlib.util
 import json
 import math
+import os
+import time
 import uuid
 
 from phuav.app.sweep.job import _run_chunk
 from phuav.app.sweep.runner import _chunks
 
-__all__ = ["DaskMissingError"]
+__all__ = ["DaskMissingError", "NoWorkersError", "NO_WORKERS_TIMEOUT_S"]
+
+#: Seconds a sweep waits for a cluster that has no workers before it stops.
+NO_WORKERS_TIMEOUT_S = 60.0
 
 _DASK_HINT = "phuav sweep --scheduler needs Dask: pip install 'phuav[dask]'"
 
@@ -25,6 +33,18 @@ class DaskMissingError(ImportError, ValueError):
 
     Also a :class:`ValueError`, so ``phuav sweep`` reports it in one line.
     """
+
+
+class NoWorkersError(RuntimeError):
+    """The Dask cluster has had no workers for the timeout: the sweep stopped."""
+
+
+def _no_workers_timeout() -> float:
+    v = os.environ.get("PHUAV_DASK_NO_WORKERS_S")
+    try:
+        return float(v) if v else NO_WORKERS_TIMEOUT_S
+    except ValueError:
+        return NO_WORKERS_TIMEOUT_S
 
 
 def _check_dask() -> None:
@@ -55,9 +75,30 @@ def _execute_dask(job, ids, address, chunk, on_done) -> None:
             )
             for c in _chunks(ids, chunk)
         ]
-        for f in as_completed(futures):
-            on_done(f.result())
-            f.release()  # saved: a worker lost later need not compute it again
+        ac = as_completed(futures)
+        timeout = _no_workers_timeout()
+        alone_since = None  # when the cluster was last seen without workers
+        checked = time.monotonic()
+        while not ac.is_empty():
+            batch = ac.next_batch(block=False)
+            for f in batch:
+                on_done(f.result())
+                f.release()  # saved: a worker lost later need not compute it again
+            if batch:
+                continue
+            time.sleep(0.05)
+            now = time.monotonic()
+            if now - checked < 1.0:
+                continue
+            checked = now
+            if client.scheduler_info().get("workers"):
+                alone_since = None
+            elif alone_since is None:
+                alone_since = now
+            elif now - alone_since > timeout:
+                raise NoWorkersError(
+                    f"the Dask cluster at {address} has had no workers for {timeout:g} s"
+                )
     except BaseException:
         client.cancel(futures)
         raise

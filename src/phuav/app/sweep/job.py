@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 import os
 import socket
 import time
@@ -60,12 +61,15 @@ def _scenario_path(job: _Job) -> str:
     return p
 
 
-def _outcome(res) -> dict:
+def _outcome(res, i: int = 0) -> dict:
+    """Run i's row of the table from a Result (of it alone, or of a batch: the
+    row is the same either way)."""
     # the settling-time tolerances of the run statistics (imported here: numba)
     from phuav.sim.results import ATT_TOL_DEG, POS_TOL
 
-    s = res.summary()
-    st = res.status_of(0)
+    s = res.summary(i)
+    s["reason"] = res.reason(i, alone=True)
+    st = res.status_of(i)
     att = s["final_attitude_error_deg"]
     sat = s["time_saturated_s"]
     finished = st.name == "FINISHED"
@@ -80,14 +84,14 @@ def _outcome(res) -> dict:
         ),
         "status": st.name.lower(),
         "reason": s["reason"],
-        "t_end_s": float(res.t[-1]),
+        "t_end_s": res.end_time(i),
         "settling_time_s": s["settling_time_s"],
         "max_position_error_m": s["max_position_error_m"],
         "final_position_error_m": pos,
         "max_attitude_error_deg": s["max_attitude_error_deg"],
         "final_attitude_error_deg": att,
         "max_force_normal_N": s["max_force_normal_N"],
-        "final_force_normal_N": float(res.series["contact"][-1, 0, 0]),
+        "final_force_normal_N": float(res.series["contact"][-1, i, 0]),
         "time_saturated_s": float(sum(sat)),
     }
     for k, x in enumerate(sat):
@@ -96,7 +100,20 @@ def _outcome(res) -> dict:
     return out
 
 
-def _run_one(job: _Job, i: int) -> dict:
+@dataclasses.dataclass
+class _Prepared:
+    """A run of a chunk, built and ready (or already a row: invalid)."""
+
+    row: dict
+    sc: object = None
+    sim: object = None
+    H0: object = None
+    T0: object = None
+    t0: float = 0.0
+    prep: float = 0.0  # s spent loading and building it
+
+
+def _prepare(job: _Job, i: int) -> _Prepared:
     from phuav.app.schema import ScenarioError, build, load_scenario
 
     t0 = time.perf_counter()
@@ -108,18 +125,106 @@ def _run_one(job: _Job, i: int) -> dict:
             sc = load_scenario(_scenario_path(job), job.overrides_for(sim_seed, ov))
             row["sim_seed"] = sc.seed
             sim, H0, T0 = build(sc)
-            res = sim.run(sc.duration, H0=H0, T0=T0, record="summary")
     except ScenarioError as e:
         row.update(converged=False, status="invalid", reason=str(e).splitlines()[0])
-    except (ValueError, ArithmeticError) as e:  # a numerical failure of this perturbed run
+        return _Prepared(row, t0=t0)
+    except (ValueError, ArithmeticError) as e:
         row.update(converged=False, status="error", reason=f"{type(e).__name__}: {e}")
-    else:
-        row.update(_outcome(res))
-    row["wall_time_s"] = time.perf_counter() - t0
-    row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
-    return row
+        return _Prepared(row, t0=t0)
+    return _Prepared(row, sc, sim, H0, T0, t0, time.perf_counter() - t0)
+
+
+def _finish(p: _Prepared, wall: float) -> dict:
+    p.row["wall_time_s"] = wall
+    p.row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
+    return p.row
+
+
+def _run_alone(p: _Prepared) -> dict:
+    if p.sim is not None:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = p.sim.run(p.sc.duration, H0=p.H0, T0=p.T0, record="summary")
+        except (ValueError, ArithmeticError) as e:  # a numerical failure of this run
+            p.row.update(converged=False, status="error", reason=f"{type(e).__name__}: {e}")
+        else:
+            p.row.update(_outcome(res))
+    return _finish(p, time.perf_counter() - p.t0)
+
+
+def _batch_key(p: _Prepared):
+    """Runs with equal keys can share one batched Simulator call: they differ
+    only in what a batch holds per vehicle (the vehicle, the EB-PBC's gains and
+    mass, the initial state, the seed).  None: run it alone."""
+    from phuav.control.ebpbc import EBPBC
+
+    sim = p.sim
+    if sim is None or type(sim.controller) is not EBPBC or sim.allocation_model is not None:
+        return None
+    d = p.sc.model_dump(mode="json")
+    for k in ("seed", "initial", "vehicle", "name", "description", "paper"):
+        d.pop(k, None)
+    for k in ("K_t", "K_o", "K_d", "mass"):
+        d["controller"].pop(k, None)
+    return json.dumps([d, sim.vehicle.n_rotors], sort_keys=True, default=str)
+
+
+def _run_batch(group: list[_Prepared]) -> list[dict]:
+    """Runs of one key in one Simulator call (vehicles one after the other on
+    this worker's thread); each gets its own seed's streams, so its row is the
+    one it gets alone, bit for bit (tests/test_sweep.py).  A failure of the
+    call runs them one by one instead."""
+    t0 = time.perf_counter()
+    sim = group[0].sim
+    batch = dataclasses.replace(
+        sim,
+        vehicle=[p.sim.vehicle for p in group],
+        controller=[p.sim.controller for p in group],
+        seed=[p.sim.seed for p in group],
+        gravity=sim.gravity if sim.gravity is not None else sim.controller.g,
+        n=None,
+        parallel=False,
+    )
+    H0 = np.stack([np.asarray(p.H0, dtype=np.float64) for p in group])
+    T0 = np.stack([np.zeros(6) if p.T0 is None else np.asarray(p.T0, float) for p in group])
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = batch.run(group[0].sc.duration, H0=H0, T0=T0, record="summary")
+    except (ValueError, ArithmeticError):
+        return [_run_alone(p) for p in group]
+    share = (time.perf_counter() - t0) / len(group)  # each run's part of the call
+    out = []
+    for j, p in enumerate(group):
+        p.row.update(_outcome(res, j))
+        out.append(_finish(p, p.prep + share))
+    return out
+
+
+def _failed_row(job: _Job, i: int, reason: str) -> dict:
+    """The row of run ``i`` that could not be run (its inputs, and why)."""
+    sim_seed, inputs, _ = job.draw(i)
+    return {"run_id": i, "sim_seed": sim_seed, **inputs, "converged": False,
+            "status": "error", "reason": reason, "wall_time_s": float("nan"),
+            "worker": ""}  # fmt: skip
+
+
+def _run_one(job: _Job, i: int) -> dict:
+    return _run_alone(_prepare(job, i))
 
 
 def _run_chunk(job: _Job, ids: list[int]) -> list[dict]:
-    """Run the given run ids one after the other (a task of the pool or of Dask)."""
-    return [_run_one(job, int(i)) for i in ids]
+    """Run the given run ids (a task of the pool or of Dask): those that differ
+    only per vehicle share one batched Simulator call; rows in the order of ids."""
+    prepared = [_prepare(job, int(i)) for i in ids]
+    groups: dict = {}
+    for k, p in enumerate(prepared):
+        key = _batch_key(p)
+        groups.setdefault(key if key is not None else ("alone", k), []).append(p)
+    rows = {}
+    for group in groups.values():
+        done = _run_batch(group) if len(group) > 1 else [_run_alone(group[0])]
+        for r in done:
+            rows[r["run_id"]] = r
+    return [rows[int(i)] for i in ids]

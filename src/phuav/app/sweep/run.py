@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from phuav.app.sweep.dask import _check_dask, _execute_dask
+from phuav.app.sweep.dask import NoWorkersError, _check_dask, _execute_dask
 from phuav.app.sweep.job import _Job
 from phuav.app.sweep.parts import (
     _FORMAT,
@@ -254,6 +254,12 @@ def _run_locked(out, identity, job, n, dists, workers, chunk, scheduler, base, b
             else:
                 bar.start()
                 _execute_dask(job, todo, scheduler, chunk, on_done)
+        except NoWorkersError as e:
+            bar.stop()
+            raise ValueError(
+                f"{e}: the sweep stopped; {len(done) + executed} of {n} runs are saved in "
+                f"{parts}; start workers and run the same command again"
+            ) from None
         except KeyboardInterrupt:
             bar.stop()
             saved = len(done) + executed

@@ -6,6 +6,7 @@ import os
 import signal
 import threading
 import time
+from pathlib import Path
 
 from phuav.app.sweep.job import _run_chunk
 
@@ -50,35 +51,122 @@ def _pool_context():
     return mp.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
-def _execute_local(job, chunks, workers, on_done, on_start) -> None:
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+#: How many times a run is tried when the worker process running it dies
+#: (killed, or crashed: out of memory ...); then its row says so and the sweep goes on.
+MAX_ATTEMPTS = 3
+#: Fault injection for the tests: ``RUN_ID`` makes the worker running that run
+#: die (SIGKILL) every time; ``RUN_ID:PATH`` only while PATH does not exist
+#: (it is created first, so the retry runs).
+KILL_ENV = "PHUAV_SWEEP_TEST_KILL_RUN"
 
+
+def _marked_chunk(job, ids, key, marks):
+    """A pool task: note that chunk ``key`` started (a file in ``marks``: a worker
+    killed at any moment cannot leave it half-written), then run it."""
+    Path(marks, f"{key}.started").touch()
+    spec = os.environ.get(KILL_ENV)
+    if spec:
+        rid, _, once = spec.partition(":")
+        if int(rid) in ids and not (once and Path(once).exists()):
+            if once:
+                Path(once).touch()
+            os.kill(os.getpid(), signal.SIGKILL)
+    return _run_chunk(job, ids)
+
+
+def _execute_local(job, chunks, workers, on_done, on_start) -> None:
+    """Run ``chunks`` on ``workers`` processes (or in this one), calling
+    ``on_done(rows)`` as each finishes.  A worker that dies costs only the chunks
+    it was running: they are run again, split into single runs so that one bad
+    run cannot take its neighbours with it, up to :data:`MAX_ATTEMPTS` times; a
+    run that still kills its worker gets a row that says so."""
     if workers == 1:  # in this process: no start-up cost, plain tracebacks
         on_start()
         for ids in chunks:
             on_done(_run_chunk(job, ids))
         return
+    import shutil
+    import tempfile
+
+    todo = [(list(ids), 0) for ids in chunks]  # (run ids, attempts that lost a worker)
+    marks = tempfile.mkdtemp(prefix="phuav-sweep-marks-")
+    first = True
+    try:
+        while todo:
+            todo = _pool_round(job, todo, workers, on_done, on_start if first else None, marks)
+            first = False
+    finally:
+        shutil.rmtree(marks, ignore_errors=True)
+
+
+def _pool_round(job, todo, workers, on_done, on_start, marks):
+    """One pool for the chunks ``todo``; returns the chunks to run again (empty
+    when all are done) if a worker died."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    for f in Path(marks).iterdir():
+        f.unlink()
     ex = ProcessPoolExecutor(
         max_workers=workers,
         mp_context=_pool_context(),
         initializer=_worker_init,
     )
-    futures = []
+    futures = {}
+    finished = set()
     try:
-        futures = [ex.submit(_run_chunk, job, ids) for ids in chunks]
-        on_start()  # after the workers are forked: the progress bar runs a thread
-        for f in as_completed(futures):
-            on_done(f.result())
+        for key, (ids, _) in enumerate(todo):
+            futures[ex.submit(_marked_chunk, job, ids, key, marks)] = key
+        if on_start is not None:
+            on_start()  # after the workers are forked: the progress bar runs a thread
+        try:
+            for f in as_completed(futures):
+                on_done(f.result())
+                finished.add(futures[f])
+        except BrokenProcessPool:
+            pass
+        else:
+            ex.shutdown(wait=True)
+            return []
     except BaseException:
-        for f in futures:
-            f.cancel()
-        # stop the chunks in flight now rather than waiting for them; a pool whose
-        # workers were terminated can deadlock in shutdown(wait=True), so do not wait
-        procs = list((getattr(ex, "_processes", None) or {}).values())
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            p.join(timeout=5)
-        ex.shutdown(wait=False, cancel_futures=True)
+        _stop_pool(ex, futures)
         raise
-    ex.shutdown(wait=True)
+    _stop_pool(ex, futures)
+    started = {int(p.name.split(".")[0]) for p in Path(marks).iterdir()}
+    again = []
+    for key, (ids, tries) in enumerate(todo):
+        if key in finished:
+            continue
+        if key not in started:  # never reached a worker: as it was
+            again.append((ids, tries))
+            continue
+        tries += 1
+        if tries >= MAX_ATTEMPTS:
+            on_done([_lost_row(job, i, tries) for i in ids])
+        else:
+            again += [([i], tries) for i in ids]  # one by one: find the run that kills
+    return again
+
+
+def _lost_row(job, i, tries):
+    from phuav.app.sweep.job import _failed_row
+
+    return _failed_row(
+        job,
+        i,
+        f"the worker process died running it, {tries} times (killed, or crashed: "
+        "out of memory?); its neighbours ran again without it",
+    )
+
+
+def _stop_pool(ex, futures):
+    for f in futures:
+        f.cancel()
+    # stop the chunks in flight now rather than waiting for them; a pool whose
+    # workers were terminated can deadlock in shutdown(wait=True), so do not wait
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        p.join(timeout=5)
+    ex.shutdown(wait=False, cancel_futures=True)
