@@ -384,14 +384,16 @@ def test_uniform_and_loguniform_draws_stay_in_range(lo, width, i):
         assert lo * (1 - 1e-12) <= g.draw(rng) <= hi * (1 + 1e-12)
 
 
-# ------------------------------------------------------------------ slow: a real Monte Carlo
-@pytest.mark.slow
-def test_free_flight_converges_under_mass_inertia_and_damping_uncertainty(tmp_path):
+# ------------------------------------------------------------------ a real Monte Carlo
+@pytest.mark.parametrize("n", [pytest.param(120, marks=pytest.mark.slow), 12],
+                         ids=["full", "short"])  # fmt: skip
+def test_free_flight_converges_under_mass_inertia_and_damping_uncertainty(tmp_path, n):
     # the controller keeps the nominal 1.73 kg: the true mass (the authors' configs
-    # say 1.70-1.77 kg) leaves a steady offset (m - m̂) g / K_t of at most 3.3 cm
+    # say 1.70-1.77 kg) leaves a steady offset (m - m̂) g / K_t of at most 3.3 cm;
+    # CI runs the short form (12 runs), -m slow the full one
     df = run_sweep(
         "free-flight",
-        120,
+        n,
         {
             "vehicle.mass": "1.70:1.77",
             "vehicle.J": "scale:0.8:1.2",
@@ -402,7 +404,7 @@ def test_free_flight_converges_under_mass_inertia_and_damping_uncertainty(tmp_pa
         overrides={"controller.mass": 1.73},
         progress=False,
     )
-    assert df["run_id"].tolist() == list(range(120))
+    assert df["run_id"].tolist() == list(range(n))
     assert (df["status"] == "finished").all()
     assert df["converged"].all()
     offset = (df["vehicle.mass"] - 1.73).abs() * 9.81 / 12.0
@@ -480,7 +482,7 @@ def test_a_dead_local_worker_costs_only_its_chunk(tmp_path, monkeypatch, always)
         return
     bad = df["run_id"] == 3
     assert df.loc[bad, "status"].item() == "error"
-    assert f"died running it, {MAX_ATTEMPTS} times" in df.loc[bad, "reason"].item()
+    assert f"died running it alone, {MAX_ATTEMPTS} times" in df.loc[bad, "reason"].item()
     assert not df.loc[bad, "converged"].item()
     keep = [c for c in ["run_id", "sim_seed", *VARY] if c in df]
     want = ref.loc[ref["run_id"] == 3, keep].reset_index(drop=True)

@@ -10,13 +10,20 @@ from pathlib import Path
 
 from phuav.app.sweep.job import _run_chunk
 
+#: the worker's copy of the parent's KILL_ENV at the pool's start (tests only)
+_KILL_SPEC = ""
 
-def _worker_init() -> None:
+
+def _worker_init(kill_spec: str = "") -> None:
     """Pool workers: leave Ctrl-C to the parent, and exit when the parent is gone.
 
     A parent killed with SIGKILL cannot stop its pool; its workers notice that
     they were re-parented (their parent process id changes) and exit.
+    ``kill_spec`` is the parent's :data:`KILL_ENV` (passed, not inherited: a
+    forkserver started earlier would hand its workers a stale environment).
     """
+    global _KILL_SPEC
+    _KILL_SPEC = kill_spec
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     ppid = os.getppid()
 
@@ -64,7 +71,7 @@ def _marked_chunk(job, ids, key, marks):
     """A pool task: note that chunk ``key`` started (a file in ``marks``: a worker
     killed at any moment cannot leave it half-written), then run it."""
     Path(marks, f"{key}.started").touch()
-    spec = os.environ.get(KILL_ENV)
+    spec = _KILL_SPEC
     if spec:
         rid, _, once = spec.partition(":")
         if int(rid) in ids and not (once and Path(once).exists()):
@@ -76,10 +83,15 @@ def _marked_chunk(job, ids, key, marks):
 
 def _execute_local(job, chunks, workers, on_done, on_start) -> None:
     """Run ``chunks`` on ``workers`` processes (or in this one), calling
-    ``on_done(rows)`` as each finishes.  A worker that dies costs only the chunks
-    it was running: they are run again, split into single runs so that one bad
-    run cannot take its neighbours with it, up to :data:`MAX_ATTEMPTS` times; a
-    run that still kills its worker gets a row that says so."""
+    ``on_done(rows)`` as each finishes.
+
+    A worker that dies costs only the chunks it was running.  Those (the ones
+    that had started and not finished: one of them killed it, the others were
+    its neighbours on other workers) are run again *alone*, one chunk in a pool
+    of one worker, so that a death there names its chunk; a chunk found so is
+    split into single runs, each tried alone up to :data:`MAX_ATTEMPTS` times,
+    and a run that still kills its worker gets a row that says so.  The chunks
+    that had not started go back to the full pool."""
     if workers == 1:  # in this process: no start-up cost, plain tracebacks
         on_start()
         for ids in chunks:
@@ -88,20 +100,37 @@ def _execute_local(job, chunks, workers, on_done, on_start) -> None:
     import shutil
     import tempfile
 
-    todo = [(list(ids), 0) for ids in chunks]  # (run ids, attempts that lost a worker)
+    todo = [(list(ids), 0) for ids in chunks]  # (run ids, deaths seen running them alone)
+    suspects: list = []
     marks = tempfile.mkdtemp(prefix="phuav-sweep-marks-")
     first = True
     try:
-        while todo:
-            todo = _pool_round(job, todo, workers, on_done, on_start if first else None, marks)
-            first = False
+        while todo or suspects:
+            if todo:
+                todo, hit = _pool_round(job, todo, workers, on_done,
+                                        on_start if first else None, marks)  # fmt: skip
+                first = False
+                suspects += hit
+                continue
+            ids, tries = suspects.pop(0)
+            _, hit = _pool_round(job, [(ids, tries)], 1, on_done, None, marks)
+            if not hit:
+                continue  # it ran: it was a neighbour of the run that killed
+            tries += 1  # alone in its pool: it killed its worker
+            if len(ids) > 1:
+                suspects += [([i], tries - 1) for i in ids]  # find which of its runs
+            elif tries >= MAX_ATTEMPTS:
+                on_done([_lost_row(job, i, tries) for i in ids])
+            else:
+                suspects.append((ids, tries))
     finally:
         shutil.rmtree(marks, ignore_errors=True)
 
 
 def _pool_round(job, todo, workers, on_done, on_start, marks):
-    """One pool for the chunks ``todo``; returns the chunks to run again (empty
-    when all are done) if a worker died."""
+    """One pool for the chunks ``todo``.  Returns (the chunks that had not
+    started, the chunks that had started but not finished) when a worker died,
+    ([], []) when all finished."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
@@ -111,6 +140,7 @@ def _pool_round(job, todo, workers, on_done, on_start, marks):
         max_workers=workers,
         mp_context=_pool_context(),
         initializer=_worker_init,
+        initargs=(os.environ.get(KILL_ENV, ""),),
     )
     futures = {}
     finished = set()
@@ -127,25 +157,15 @@ def _pool_round(job, todo, workers, on_done, on_start, marks):
             pass
         else:
             ex.shutdown(wait=True)
-            return []
+            return [], []
     except BaseException:
         _stop_pool(ex, futures)
         raise
     _stop_pool(ex, futures)
     started = {int(p.name.split(".")[0]) for p in Path(marks).iterdir()}
-    again = []
-    for key, (ids, tries) in enumerate(todo):
-        if key in finished:
-            continue
-        if key not in started:  # never reached a worker: as it was
-            again.append((ids, tries))
-            continue
-        tries += 1
-        if tries >= MAX_ATTEMPTS:
-            on_done([_lost_row(job, i, tries) for i in ids])
-        else:
-            again += [([i], tries) for i in ids]  # one by one: find the run that kills
-    return again
+    waiting = [c for k, c in enumerate(todo) if k not in finished and k not in started]
+    running = [c for k, c in enumerate(todo) if k not in finished and k in started]
+    return waiting, running
 
 
 def _lost_row(job, i, tries):
@@ -154,8 +174,8 @@ def _lost_row(job, i, tries):
     return _failed_row(
         job,
         i,
-        f"the worker process died running it, {tries} times (killed, or crashed: "
-        "out of memory?); its neighbours ran again without it",
+        f"the worker process died running it alone, {tries} times (killed, or "
+        "crashed: out of memory?); the other runs went on without it",
     )
 
 
