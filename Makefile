@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= out
 
-.PHONY: run test test-slow lint bench clean
+.PHONY: run test test-slow lint bench mutate clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -27,7 +27,7 @@ run: $(VENV)/.installed
 # the report test renders pages in headless Chromium: tools/ensure-chromium
 # installs Debian's package when it is missing and we may (root with apt-get)
 test: $(VENV)/.installed-dev
-	$(BIN)/ruff check src tests benchmarks examples
+	$(BIN)/ruff check src tests benchmarks examples tools
 	-@sh tools/ensure-chromium
 	$(BIN)/python -m pytest -q
 
@@ -36,11 +36,16 @@ test-slow: $(VENV)/.installed-dev
 	$(BIN)/python -m pytest -q -m slow
 
 lint: $(VENV)/.installed-dev
-	$(BIN)/ruff check src tests benchmarks examples
-	$(BIN)/ruff format --check src tests benchmarks examples
+	$(BIN)/ruff check src tests benchmarks examples tools
+	$(BIN)/ruff format --check src tests benchmarks examples tools
 
 bench: $(VENV)/.installed-dev
 	$(BIN)/python benchmarks/bench_all.py
+
+# the mutation score: each of tools/mutate.py's equation-level mutations on a copy
+# of the code, against the tests that should see it (~30 min; --quick: five)
+mutate: $(VENV)/.installed-dev
+	$(BIN)/python tools/mutate.py
 
 # numba's compiled kernels live in ~/.cache/phuav/numba/<source hash> (see
 # src/phuav/_jit.py); clean removes them, and any cache left next to the sources.

@@ -34,6 +34,7 @@ import argparse
 import time
 
 import numpy as np
+from _check import check  # examples/_check.py: an exception, not assert
 
 import phuav
 from phuav import EBPBC, Hexarotor, Simulator, se3
@@ -105,11 +106,6 @@ def pd_controller(mass, *, k_p=6.0, k_v=4.0, k_i=0.0, k_R=2.0, k_omega=0.5, g=9.
         gravity_mass=mass,
         name="PD+g",
     )
-
-
-def check(ok: bool, what: str) -> None:
-    if not ok:
-        raise SystemExit(f"check failed: {what}")
 
 
 def throughput(sim, duration, H0):

@@ -33,6 +33,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from _check import check  # examples/_check.py: an exception, not assert
 
 import phuav
 from phuav.control.splitpd import SplitPD
@@ -122,8 +123,10 @@ def main(argv=None) -> int:
             f"{s['final_position_error_m']:13.4f} {s['max_attitude_error_deg']:13.1f} "
             f"{sum(s['time_saturated_s']):13.2f} {bal:16.1e}"
         )
-        assert res.ok, f"{name}: {res.reason()}"
-        assert bal < 1e-4, f"{name}: the physical energy balance does not close ({bal} J)"
+        check(res.ok, f"{name}: {res.reason()}")
+        # observed ~6e-9 J (integration error of RKMK4 at 1 ms)
+        check(bal < 1e-7, f"{name}: the physical energy balance does not close ({bal} J)")
+        check(s["final_position_error_m"] < 0.01, f"{name}: it reaches the set-point")
     print("settling: position within 5 cm and attitude within 2 deg from then on")
 
     from matplotlib.figure import Figure

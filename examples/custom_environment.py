@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _check import check  # examples/_check.py: an exception, not assert
 from scipy.optimize import fsolve
 
 import phuav
@@ -102,7 +103,7 @@ def main(argv=None) -> int:
         seed=0,
     )
     res = sim.run(25.0, H0=se3.make_pose(xi=p_start))
-    assert res.ok, res.reason()
+    check(res.ok, res.reason())
     df = res.to_pandas()
 
     # prediction: K_t (p_goal − p) = k (|p| − L₀) p/|p| (the rope is taut; level attitude)
@@ -143,8 +144,9 @@ def main(argv=None) -> int:
         f"closed-loop energy balance residual max |balance| = {bal:.1e} J, "
         f"physical max |balance_phys| = {bal_phys:.1e} J"
     )
-    assert bal < 1e-6 and bal_phys < 1e-6, "the energy balance does not close"
-    assert np.linalg.norm(p_end - p_pred) < 0.02
+    # observed: 4.5e-9 J for both balances, 0.04 mm from the prediction
+    check(bal < 5e-8 and bal_phys < 5e-8, "the energy balances close")
+    check(np.linalg.norm(p_end - p_pred) < 2e-4, "the static force balance predicts the end")
 
     from matplotlib.figure import Figure
 

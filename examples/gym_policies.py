@@ -33,6 +33,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from _check import check  # examples/_check.py: an exception, not assert
 
 import phuav.gym  # noqa: F401  (registers the environments)
 from phuav.bridges.gym import hand_tuned_policy
@@ -79,7 +80,7 @@ def main():
                 print(f"{env_id:<20} {action:<9} {name:<11} {R.mean():8.2f} ± {R.std():4.2f}"
                       f" {best:8.0f} {steps:7.0f}")  # fmt: skip
             # the EB-PBC is the better policy in every case (the example's claim)
-            assert means["hand-tuned"] > means["random"], (env_id, action, means)
+            check(means["hand-tuned"] > means["random"], f"{env_id} {action}: {means}")
             env.close()
     with open(out / "returns.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))

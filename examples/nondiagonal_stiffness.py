@@ -30,6 +30,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from _check import check  # examples/_check.py: an exception, not assert
 
 import phuav
 from phuav.app.plotting import plot_energy
@@ -80,6 +81,7 @@ def main(argv=None) -> int:
         err = np.max(np.abs(K_fd - e.K_star))
         verdict = "stable (K* > 0)" if e.stable else "unstable (K* indefinite)"
         print(f"  {e.label:22s} eig K* = {e.eigenvalues}  {verdict}; |K* − FD| = {err:.1e}")
+        check(err < 1e-9, f"{e.label}: (52) agrees with finite differences")  # seen ≤ 7e-11
 
     # ---------------------------------------------------------- Remark 2
     rng = np.random.default_rng(0)
@@ -89,6 +91,7 @@ def main(argv=None) -> int:
     H_move = se3.make_pose(se3.rot_z(0.7), [3.0, -2.0, 1.0])  # keeps ẑ_I: gravity allows it
     dW = ctrl.wrench(H_move @ H_IB, T_B, H_move @ H_ID) - ctrl.wrench(H_IB, T_B, H_ID)
     print(f"\nRemark 2: moving Ψ_I changes the wrench by {np.max(np.abs(dW)):.1e} N (invariant)")
+    check(np.max(np.abs(dW)) < 1e-12, "the wrench is frame invariant (Remark 2)")  # seen 9e-15
 
     # ---------------------------------------------------------- regulation (ideal)
     H_D = se3.make_pose(se3.rpy_to_R(*np.radians([10.0, -5.0, 30.0])), [1.0, 0.5, 2.0])
@@ -109,12 +112,15 @@ def main(argv=None) -> int:
         f"settling time {s['settling_time_s']:.2f} s, "
         f"energy-balance residual {s['energy_balance_residual_J']:.1e} J"
     )
+    check(rise <= 0.0, "H_cl never rises (51)")  # seen −1.5e-8 J: it falls every tick
+    check(s["final_position_error_m"] < 1e-9, "it converges")  # seen 3e-14 m
+    check(abs(s["energy_balance_residual_J"]) < 1e-8, "the balance closes")  # seen 4.5e-10 J
 
     # ---------------------------------------------------------- impedance (55)
     ctrl_tip = ctrl.with_center_of_stiffness(veh.H_B_CS_tip)  # Ψ_CS = Ψ_E
     I_E, K_d_E, K_s = tip_impedance(ctrl_tip, veh.inertia)
     modes = impedance_modes(I_E, K_d_E, K_s)
-    assert np.all(modes.real < 0.0), "an impedance mode is not damped"
+    check(np.all(modes.real < 0.0), "every impedance mode is damped")
     print(f"\nTip impedance (55) at ξ^B_E = {veh.H_B_E[:3, 3]} m (rotational block first):")
     print("  I_E =\n", I_E)
     print("  K^E_d =\n", K_d_E)

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from _check import check  # examples/_check.py: an exception, not assert
 
 import phuav
 from phuav.control import limits
@@ -141,7 +142,7 @@ def main(argv=None) -> int:
         f"wrote {out / 'sweep.png'} and {out / 'sweep.csv'} ({time.perf_counter() - t_start:.1f} s)"
     )
     paper = table[table["K_t [N/m]"] == 12.0].iloc[0]
-    assert paper["outcome"] == "holds", "the paper's gain must hold the wall"
+    check(paper["outcome"] == "holds", "the paper's gain holds the wall")
     return 0
 
 

@@ -40,6 +40,8 @@ import time
 import warnings
 from pathlib import Path
 
+from _check import check  # examples/_check.py: an exception, not assert
+
 from phuav import AssumptionWarning
 from phuav.app.sweep import run_sweep
 
@@ -140,8 +142,8 @@ def main(argv=None) -> int:
                 workers=args.workers,
             )
         # every run is there once, and every draw was a valid scenario
-        assert df["run_id"].tolist() == list(range(args.n))
-        assert not df["status"].isin(["invalid", "error"]).any(), df["reason"]
+        check(df["run_id"].tolist() == list(range(args.n)), "every run is there once")
+        check(not df["status"].isin(["invalid", "error"]).any(), f"valid draws: {df['reason']}")
         results[name] = df
 
     print(f"\n{'experiment':14s} {'runs':>5s} {'stable':>8s} {'held':>8s} {'converged':>10s}")

@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _check import check  # examples/_check.py: an exception, not assert
 
 import phuav
 from phuav import se3
@@ -142,7 +143,8 @@ def main(argv=None) -> int:
     )
     print(f"  final thrusts {np.round(res.series['lam'][-1, 0], 3)} N")
     print(f"  energy-balance residual {s['energy_balance_residual_J']:.1e} J")
-    assert res.ok and s["final_position_error_m"] < 0.02
+    check(res.ok and s["final_position_error_m"] < 0.002, "it holds the set-point")  # seen 0.4 mm
+    check(abs(s["energy_balance_residual_J"]) < 1e-8, "the balance closes")  # seen 1.2e-9 J
 
     res.plot().savefig(out / "overview.png", dpi=100)
     print(f"wrote {out / 'overview.png'} ({time.perf_counter() - t_start:.1f} s)")

@@ -1,10 +1,12 @@
 """Every script in examples/ runs to completion.
 
 Each ``examples/*.py`` (found by glob, so a new example is picked up without
-editing this file) is run in a fresh interpreter with ``--out`` pointing into
-``tmp_path``; it must exit with status 0 and write something there.  The
-examples check their own claims (energy balances closing, predictions met) with
-``assert``, so exit 0 means those held too.  Each takes a few seconds once
+editing this file; ``_check.py`` is their helper, not an example) is run in a
+fresh interpreter with ``--out`` pointing into ``tmp_path``; it must exit with
+status 0 and write something there.  The examples check their own claims
+(energy balances closing, predictions met) with ``_check.check``, which raises
+whatever Python's flags, so exit 0 means those held too; each also runs under
+``python -O`` (which strips ``assert``) to keep it so.  Each takes a few seconds once
 numba's kernels are in the on-disk cache; the timeout allows for compiling
 them first.
 """
@@ -16,7 +18,11 @@ from pathlib import Path
 
 import pytest
 
-EXAMPLES = sorted((Path(__file__).resolve().parent.parent / "examples").glob("*.py"))
+EXAMPLES = sorted(
+    p
+    for p in (Path(__file__).resolve().parent.parent / "examples").glob("*.py")
+    if not p.name.startswith("_")
+)
 TIMEOUT_S = 300
 
 
@@ -24,11 +30,17 @@ def test_there_are_examples():
     assert EXAMPLES, "no examples/*.py found"
 
 
+def test_no_example_checks_with_a_bare_assert():
+    for p in EXAMPLES:
+        assert "assert " not in p.read_text(), f"{p.name}: use check() (python -O drops assert)"
+
+
+@pytest.mark.parametrize("optimize", [False, True], ids=["plain", "-O"])
 @pytest.mark.parametrize("script", EXAMPLES, ids=[p.stem for p in EXAMPLES])
-def test_example_runs(script, tmp_path):
+def test_example_runs(script, tmp_path, optimize):
     env = dict(os.environ, MPLBACKEND="Agg")
     proc = subprocess.run(
-        [sys.executable, str(script), "--out", str(tmp_path)],
+        [sys.executable, *(["-O"] if optimize else []), str(script), "--out", str(tmp_path)],
         capture_output=True,
         text=True,
         timeout=TIMEOUT_S,

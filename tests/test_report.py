@@ -4,7 +4,8 @@ The report must be one self-contained page (no network, no external file):
 checked on its text, then rendered in headless Chromium, whose dumped DOM
 carries the page's own record of how many images decoded and of any script
 error.  Without a Chromium binary (``sh tools/ensure-chromium`` installs one
-when it can) the browser tests are skipped.
+when it can) the browser tests are skipped, except in CI (``CI`` set, as
+``.ci/run`` does), where they fail.
 """
 
 from __future__ import annotations
@@ -26,10 +27,21 @@ from phuav.app.plotting import save_figures
 from phuav.app.report import to_toml, write_report
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-needs_chromium = pytest.mark.skipif(
-    CHROMIUM is None,
-    reason="no chromium or chromium-browser on PATH (run `sh tools/ensure-chromium`)",
-)
+#: In CI (``CI`` set, as ``.ci/run`` does) a missing Chromium fails these tests
+#: instead of skipping them: a skip there would pass the build silently.
+_MISSING = "no chromium or chromium-browser on PATH (run `sh tools/ensure-chromium`)"
+if CHROMIUM is None and os.environ.get("CI"):
+
+    def needs_chromium(fn):
+        def fail(*a, **k):
+            pytest.fail(f"{_MISSING}; CI must render the report (tools/ensure-chromium "
+                        "could not install it: see its message above)")  # fmt: skip
+
+        fail.__name__ = fn.__name__
+        return fail
+
+else:
+    needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason=_MISSING)
 
 
 @pytest.fixture(scope="module")

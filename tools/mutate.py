@@ -1,0 +1,240 @@
+"""A mutation score for the test suite (``make mutate``; issue [4b/6] item 3).
+
+Each mutation below changes one equation of phuav (a sign, a dropped term, a
+swapped index, a wrong constant) in a copy of the checkout and runs the tests
+that should see it.  A mutant the tests fail on is *killed*; one they pass is a
+*survivor*: either the suite cannot see that equation, or the change is
+equivalent (then its entry says why, and it is not counted).
+
+    python tools/mutate.py               # every mutation (~1 min each: numba recompiles)
+    python tools/mutate.py --quick       # the first five
+    python tools/mutate.py --only drag_sign,motor_tau
+    python tools/mutate.py --list
+
+Each ``old`` text must occur exactly once in its file: when the code moves,
+the tool says which entry to update rather than testing nothing.  The copy
+gets its own numba cache (the source hash changes anyway), so nothing here
+touches the checkout or its cache.  Exit status 0 when every non-equivalent
+mutant is killed, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: the tests run against every mutant unless an entry names its own
+REFS = "tests/test_references.py"
+
+
+@dataclass(frozen=True)
+class Mutation:
+    name: str
+    path: str  # under src/phuav/
+    old: str
+    new: str
+    what: str
+    tests: tuple[str, ...] = (REFS,)
+    equivalent: str = ""  # why the change cannot be seen, if it cannot
+
+
+M = Mutation
+MUTATIONS = [
+    # --------------------------------------------------------- the vehicle
+    M("spin_reversed", "model/vehicle.py", "self.drag_ratio * self.spin * u",
+      "-self.drag_ratio * self.spin * u", "every rotor's spin reversed (drag torque sign)"),
+    M("arm_cross_swapped", "model/vehicle.py", "np.cross(xi, u) + self.drag_ratio",
+      "np.cross(u, xi) + self.drag_ratio", "ξ × u written u × ξ in the allocation (12)"),
+    M("clip_upper_removed", "model/vehicle.py", "lam[k] = min(max(s, lo), hi)",
+      "lam[k] = max(s, lo)", "the upper thrust limit not applied"),
+    M("clip_lower_zero", "model/vehicle.py", "lam[k] = min(max(s, lo), hi)",
+      "lam[k] = min(max(s, 0.0), hi)", "the idle thrust clipped at 0 instead of λ_min"),
+    M("pwm_halved", "model/vehicle.py",
+      "p = 100.0 * (np.asarray(omega_cmd) - omega_idle)",
+      "p = 50.0 * (np.asarray(omega_cmd) - omega_idle)", "PWM % halved"),
+    M("motor_tau_doubled", "sim/kernel.py", "dwr[k] = (wcmd[k] - wr[k]) / tau if",
+      "dwr[k] = (wcmd[k] - wr[k]) / (2.0 * tau) if", "the motor time constant doubled"),
+    M("motor_thrust_linear", "sim/kernel.py", "lam = rot[k, R.k_f] * wr[k] * wr[k]",
+      "lam = rot[k, R.k_f] * wr[k] * 920.0", "thrust linear in rotor speed"),
+    # --------------------------------------------------------- rigid body (15)-(16)
+    M("gravity_sign", "model/dynamics.py", "W[5] - mg * R[2, 2]", "W[5] + mg * R[2, 2]",
+      "gravity along +z", ("tests/test_dynamics.py", REFS)),
+    M("gyroscopic_dropped", "model/dynamics.py",
+      "Pdot[0] = pw1 * w2 - pw2 * w1 + pv1 * v2 - pv2 * v1 + W[0]",
+      "Pdot[0] = pv1 * v2 - pv2 * v1 + W[0]", "the gyroscopic term of Ṗ_ω,x dropped",
+      ("tests/test_dynamics.py",)),
+    M("coriolis_index", "model/dynamics.py", "Pdot[4] = pv2 * w0 - pv0 * w2 + W[4]",
+      "Pdot[4] = pv2 * w0 - pv0 * w1 + W[4]", "a swapped index in (P_v)× ω",
+      ("tests/test_dynamics.py",)),
+    M("rk4_weights", "sim/kernel.py",
+      "wr[k] += h / 6.0 * (wk[0, k] + 2.0 * wk[1, k] + 2.0 * wk[2, k] + wk[3, k])",
+      "wr[k] += h / 6.0 * (wk[0, k] + 2.0 * wk[1, k] + wk[2, k] + 2.0 * wk[3, k])",
+      "the RK4 weights of the rotor states swapped", ("tests/test_references.py",)),
+    # --------------------------------------------------------- the EB-PBC (36)-(40)
+    M("damping_diag_only", "control/ebpbc.py",
+      "            s += c[C.K_d + 6 * i + j] * T[j]\n        out[i] -= s",
+      "            s += c[C.K_d + 6 * i + j] * T[j] * (i == j)\n        out[i] -= s",
+      "damping injection keeps only the diagonal of K_d",
+      ("tests/test_controller.py", REFS)),
+    M("damping_power_diag", "control/ebpbc.py",
+      "s += T[i] * c[C.K_d + 6 * i + j] * T[j]",
+      "s += T[i] * c[C.K_d + 6 * i + j] * T[j] * (i == j)",
+      "the damping power keeps only the diagonal of K_d", (REFS,)),
+    M("gravity_comp_row", "control/ebpbc.py", "gD[2] = H_ID[2, 2] * mg",
+      "gD[2] = H_ID[1, 2] * mg", "gravity compensation reads the wrong row of R^I_D",
+      ("tests/test_controller.py",)),
+    M("spring_force_half", "control/ebpbc.py", "W[3 + i] = -0.5 * (a[i] + b[i])",
+      "W[3 + i] = -0.5 * a[i]", "the translational spring force (43) loses a term",
+      ("tests/test_controller.py",)),
+    M("tau_t2_sign", "control/ebpbc.py", "W[0] = t0 - 0.5 * (A[2, 1] - A[1, 2])",
+      "W[0] = t0 + 0.5 * (A[2, 1] - A[1, 2])", "the sign of τ_t2 (45), x row",
+      ("tests/test_controller.py",)),
+    M("orient_torque_sign", "control/ebpbc.py", "t1 = -(A[0, 2] - A[2, 0])",
+      "t1 = (A[0, 2] - A[2, 0])", "the sign of τ_o (42), y row", ("tests/test_controller.py",)),
+    # --------------------------------------------------------- environment
+    M("friction_halved", "model/environment.py",
+      "mu = env[E.mu] * Fn / math.sqrt(vt2n + eps * eps)",
+      "mu = 0.5 * env[E.mu] * Fn / math.sqrt(vt2n + eps * eps)", "wall friction halved"),
+    M("hc_damping_dropped", "model/environment.py", "Fn = d * (k + env[E.c] * ddot)",
+      "Fn = d * k", "the Hunt–Crossley damping dropped"),
+    M("hc_pulls", "model/environment.py", "            if Fn < 0.0:\n                Fn = 0.0",
+      "            if Fn < -1e9:\n                Fn = 0.0", "the wall may pull (no max(0, ·))"),
+    M("drag_quadratic_sign", "model/environment.py",
+      "s = -(c1 + c2 * math.sqrt(r0 * r0 + r1 * r1 + r2 * r2))",
+      "s = -(c1 - c2 * math.sqrt(r0 * r0 + r1 * r1 + r2 * r2))", "the quadratic drag's sign"),
+    M("drag_linear_dropped", "model/environment.py",
+      "s = -(c1 + c2 * math.sqrt(r0 * r0 + r1 * r1 + r2 * r2))",
+      "s = -(c2 * math.sqrt(r0 * r0 + r1 * r1 + r2 * r2))", "the linear drag dropped"),
+    M("gust_filter", "model/environment.py", "u[i] = a * u[i] + b * n[i]",
+      "u[i] = a * u[i] + n[i]", "the gust filter's noise gain σ√(1 − a²) dropped"),
+    # --------------------------------------------------------- sensing
+    M("position_noise_10x", "model/sensing.py", "Hm[a, 3] += sig[1] * nz[j, a]",
+      "Hm[a, 3] += 10.0 * sig[1] * nz[j, a]", "position noise 10x"),
+    M("gyro_noise_off", "model/sensing.py", "Tm[a] += sig[2] * nz[j, a]",
+      "Tm[a] += 0.0 * nz[j, a]", "gyro noise off"),
+    M("attitude_noise_left", "model/sensing.py", "u[a] = sig[0] * nz[j, a]",
+      "u[a] = 3.0 * sig[0] * nz[j, a]", "attitude noise 3x"),
+    M("sensor_noise_10x", "model/environment.py", "z[3 * part + i] += sig[part] * nz[j, i]",
+      "z[3 * part + i] += 10.0 * sig[part] * nz[j, i]", "force-sensor noise 10x"),
+    # --------------------------------------------------------- energy account, statistics
+    M("hcl_mass_term", "sim/results.py", "hcl = ek + c.Hp + (m - c.m_hat) * g * z",
+      "hcl = ek + c.Hp", "the (m − m̂) g z term dropped from H_cl"),
+    M("e_damp_dropped", "sim/kernel.py",
+      "dacc[A.E_damp] = law.fns[2][1](law.inp, law.p, law.x) if law.energy else 0.0",
+      "dacc[A.E_damp] = 0.0", "E_damp never integrated",
+      ("tests/test_closed_loop.py", REFS)),
+    M("settling_tol_10x", "sim/results.py", "POS_TOL = 0.05", "POS_TOL = 0.5",
+      "the settling tolerance 10x looser"),
+    M("settling_att_tol", "sim/results.py", "ATT_TOL_DEG = 2.0", "ATT_TOL_DEG = 20.0",
+      "the settling attitude tolerance 10x looser"),
+]  # fmt: skip
+
+
+def _apply(tree: Path, m: Mutation) -> None:
+    f = tree / "src" / "phuav" / m.path
+    text = f.read_text()
+    n = text.count(m.old)
+    if n != 1:
+        raise SystemExit(
+            f"mutation {m.name!r}: its text occurs {n} times in src/phuav/{m.path}; "
+            "update the entry in tools/mutate.py to the code as it is now"
+        )
+    f.write_text(text.replace(m.old, m.new))
+
+
+def _run(m: Mutation | None, python: str, timeout: float, tests=None) -> tuple[str, float, str]:
+    """(verdict, seconds, last line of pytest) of one mutant (None: the code as
+    it is, whose tests must pass: the control)."""
+    t0 = time.perf_counter()
+    name = m.name if m is not None else "control"
+    with tempfile.TemporaryDirectory(prefix=f"phuav-mutant-{name}-") as tmp:
+        tree = Path(tmp)
+        shutil.copytree(ROOT / "src", tree / "src", ignore=shutil.ignore_patterns("__pycache__"))
+        shutil.copytree(ROOT / "tests", tree / "tests",
+                        ignore=shutil.ignore_patterns("__pycache__"))  # fmt: skip
+        for name in ("pyproject.toml",):
+            shutil.copy(ROOT / name, tree / name)
+        if m is not None:
+            _apply(tree, m)
+        env = dict(os.environ, PYTHONPATH=str(tree / "src"), NUMBA_CACHE_DIR=str(tree / "cache"),
+                   MPLBACKEND="Agg", PYTHONDONTWRITEBYTECODE="1")  # fmt: skip
+        files = tests if m is None else m.tests
+        cmd = [python, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *files]
+        try:
+            p = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True,
+                               timeout=timeout)  # fmt: skip
+        except subprocess.TimeoutExpired:
+            return "killed (timeout)", time.perf_counter() - t0, f"over {timeout:g} s"
+    lines = [x for x in (p.stdout + p.stderr).strip().splitlines() if x.strip()]
+    last = lines[-1] if lines else ""
+    if p.returncode == 0:
+        return "survived", time.perf_counter() - t0, last
+    # by which test (an error at import or collection would say so instead)
+    failed = [x.split(" ")[1] for x in lines if x.startswith(("FAILED ", "ERROR "))]
+    by = failed[0].split("::")[-1] if failed else last
+    return "killed", time.perf_counter() - t0, by
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="the first five mutations only")
+    ap.add_argument("--only", default="", help="comma-separated mutation names")
+    ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per mutant")
+    a = ap.parse_args(argv)
+    chosen = MUTATIONS[:5] if a.quick else MUTATIONS
+    if a.only:
+        names = set(a.only.split(","))
+        unknown = names - {m.name for m in MUTATIONS}
+        if unknown:
+            raise SystemExit(f"unknown mutation(s): {', '.join(sorted(unknown))}; see --list")
+        chosen = [m for m in MUTATIONS if m.name in names]
+    if a.list:
+        for m in chosen:
+            print(f"{m.name:22s} src/phuav/{m.path:22s} {m.what}")
+        return 0
+    for m in chosen:  # every entry still matches the code, before anything runs
+        text = (ROOT / "src" / "phuav" / m.path).read_text()
+        if text.count(m.old) != 1:
+            raise SystemExit(
+                f"mutation {m.name!r}: its text occurs {text.count(m.old)} times in "
+                f"src/phuav/{m.path}; update the entry in tools/mutate.py"
+            )
+    files = sorted({t for m in chosen for t in m.tests})
+    verdict, dt, last = _run(None, sys.executable, a.timeout, files)
+    if verdict != "survived":  # the copy itself must pass, or every mutant looks killed
+        raise SystemExit(f"the unmutated copy fails its tests ({last}); fix that first")
+    print(f"control: the unmutated copy passes {', '.join(files)} ({dt:.0f} s)")
+    print(f"{len(chosen)} mutations; each runs its tests on a fresh copy (numba compiles)")
+    killed, survivors, equivalent = 0, [], []
+    for k, m in enumerate(chosen, 1):
+        verdict, dt, last = _run(m, sys.executable, a.timeout)
+        print(f"[{k:2d}/{len(chosen)}] {m.name:22s} {verdict:9s} {dt:5.0f} s  {m.what}"
+              + (f"  (by {last})" if verdict.startswith("killed") else ""), flush=True)  # fmt: skip
+        if verdict.startswith("killed"):
+            killed += 1
+        elif m.equivalent:
+            equivalent.append(m)
+        else:
+            survivors.append((m, last))
+    scored = len(chosen) - len(equivalent)
+    print(f"\nkill score: {killed}/{scored} non-equivalent mutants killed"
+          + (f" ({len(equivalent)} equivalent, not counted)" if equivalent else ""))  # fmt: skip
+    for m in equivalent:
+        print(f"  equivalent: {m.name}: {m.equivalent}")
+    for m, last in survivors:
+        print(f"  SURVIVOR: {m.name} (src/phuav/{m.path}): {m.what}; tests said: {last}")
+    return 0 if not survivors else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
