@@ -56,8 +56,9 @@ def check_wall_push(res, df, t_hold):
     # stays stable while saturated: attitude within 15° of level
     assert np.abs(df[["roll", "pitch", "yaw"]][hold]).max().max() < 15.0
     # and the energy books balance through it all: the residual is integration
-    # error, 3e-9 J (short) and 1.18e-8 J (full, the README's number); 10x that
-    assert np.abs(df["balance"]).max() < 1.2e-7
+    # error, 3e-9 J (short) and 1.18e-8 J (full, the README's number); 10x each
+    full = df["t"].iloc[-1] > 100.0
+    assert np.abs(df["balance"]).max() < (1.2e-7 if full else 3e-8)
 
 
 def test_wall_push_short():
@@ -79,11 +80,12 @@ def check_tilted_hover(res, df, t25, t_end, min_off):
     off4 = float((df["pwm_4"][at25] <= 0.0).sum() * dt)
     assert off4 > min_off  # rotor 4 commanded to zero: it hovers on five rotors or fewer
     drift = np.hypot(df["x_cs"] - df["x_d"], df["y_cs"] - df["y_d"])
-    # drifts in the wind but is not lost: 0.04 m (short), 0.386 m (full: the
-    # README's); the bound is the full run's with a margin of a third
-    assert drift.max() < 0.5
-    # integration error: 1.8e-8 J (short), 4.2e-8 J (full, the README's); 10x that
-    assert np.abs(df["balance"]).max() < 4.2e-7
+    full = df["t"].iloc[-1] > 100.0
+    # drifts in the wind but is not lost: 0.041 m (short), 0.386 m (full: the
+    # README's number, which test_readme_numbers checks to its digits)
+    assert drift.max() < (0.5 if full else 0.1)
+    # integration error: 1.8e-8 J (short), 4.2e-8 J (full, the README's); 10x each
+    assert np.abs(df["balance"]).max() < (4.2e-7 if full else 1.8e-7)
 
 
 def test_tilted_hover_short():

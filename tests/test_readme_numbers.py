@@ -7,9 +7,19 @@ The references are the README's own text (copied here, not computed); if a
 change of the model moves one of them, update both, and say why in the commit.
 """
 
+from pathlib import Path
+
 import pytest
 
 import phuav
+
+README = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+
+
+def _quoted(*texts):
+    """Each text is in the README as written (a README edit must come here too)."""
+    for t in texts:
+        assert t in README, f"the README no longer says {t!r}: update this test with it"
 
 
 @pytest.fixture(scope="module")
@@ -46,6 +56,13 @@ def test_the_wall_push_numbers(wall):
     for got, quoted in zip(s["time_saturated_s"], ["0.0", "1.3", "0.0", "0.0", "49.9", "0.0"]):
         _to_digits(got, quoted)
     _to_digits(s["energy_balance_residual_J"], "1.18e-08")
+    _to_digits(s["energy_balance_relative"], "2.7e-09")
+    assert s["settling_time_s"] != s["settling_time_s"]  # NaN: "not settled"
+    _quoted("│ max / final position error │ 0.849 / 0.8490 m",
+            "│ max attitude error         │ 11.49 deg",
+            "│ max contact force          │ 10.26 N", "0.0, 1.3, 0.0, 0.0, 49.9, 0.0 s",
+            "1.18e-08 J (2.7e-09 of max H_cl)", "not settled after the last set-point move",
+            "10.11 N mean from t =", "rotor 5 for 39.8 s (of", "9.62 N (static")  # fmt: skip
     rows = _rows(wall)
     assert rows["normal force at the plateau"] == (
         "10.11 N mean from t = 120 s (peak 10.26 N, sensor peak 10.28 N)"
@@ -66,6 +83,11 @@ def test_the_tilted_hover_numbers(tilt):
     for got, quoted in zip(s["time_saturated_s"], ["26.1", "0.0", "0.0", "25.9", "0.0", "0.0"]):
         _to_digits(got, quoted)
     _to_digits(s["energy_balance_residual_J"], "4.20e-08")
+    _to_digits(s["energy_balance_relative"], "4.2e-08")
+    _quoted("29.21 s after the last set-point move (t = 130", "0.405 / 0.0072 m", "15.05 deg",
+            "26.1, 0.0, 0.0, 25.9, 0.0, 0.0 s", "4.20e-08 J (4.2e-08 of max H_cl)",
+            "24.50° mean (largest", "horizontal drift 0.386", "rotor 4: 25.8 s in all,",
+            "longest stretch 11.2 s", "rotor 1 for 26.1 s;", "25.9° (static")  # fmt: skip
     rows = _rows(tilt)
     assert rows["roll held for t ≥ 130 s"] == "24.50° mean (largest horizontal drift 0.386 m)"
     assert rows["rotor 4 commanded to zero for t ≥ 130 s"] == (

@@ -176,7 +176,7 @@ def test_the_wall_force_is_hunt_crossley(betax, d, ddot):
 def test_the_noise_has_the_levels_it_was_given(betax):
     """A vehicle at rest (the hover wrench, level: it does not move) seen through
     noisy sensing: the estimate's errors have the configured standard deviations
-    (3000 ticks x 3 axes: the sample std is within 5 % at > 4 standard errors)
+    (3000 ticks x 3 axes: 5 % is ~3.9 standard errors of the sample std)
     and zero mean; so do the F/T sensor's force readings out of contact."""
     sig = dict(position_noise=0.004, attitude_noise=0.01, gyro_noise=0.02, velocity_noise=0.03)
     wall = Wall(point=(50.0, 0, 0), normal=(-1.0, 0, 0), sensor=ForceSensor(0.05))
@@ -201,11 +201,14 @@ def test_the_noise_has_the_levels_it_was_given(betax):
 
 
 def test_the_energy_terms_with_a_nondiagonal_K_d_and_a_controller_mass_not_the_vehicles():
-    """Ideal actuation: H_cl = ½ Pᵀ I⁻¹ P + V_c + (m − m̂) g z (computed here from
-    the logged state with the numpy EB-PBC) equals the logged energy, and the
-    balance H_cl + E_damp = const closes with the full damping power Tᵀ K_d T
-    (K_d with off-diagonal terms; m̂ = 1.60 kg for a 1.73 kg vehicle).  The
-    balance residual of an ideal run is integration error, ~1e-9 J (README)."""
+    """Ideal actuation: H_cl = ½ Pᵀ I⁻¹ P + V_c + (m − m̂) g z equals the logged
+    energy, and the balance H_cl + E_damp = const closes with the full damping
+    power Tᵀ K_d T (K_d with off-diagonal terms; m̂ = 1.60 kg for a 1.73 kg
+    vehicle).  Independent here: the kinetic energy and the (m − m̂) g z term,
+    written in the test; V_c comes from the EB-PBC's own potential (the same
+    core the loop calls: tests/test_controller.py checks it by finite
+    differences).  The balance residual of an ideal run is integration error,
+    ~1e-9 J (README); the bound is 10x that."""
     rng = np.random.default_rng(2)
     A = rng.normal(0, 0.6, (6, 6))
     K_d = np.diag([3.6, 3.5, 2.1, 7.0, 7.0, 7.0]) + 0.5 * (A + A.T) * 0.3
@@ -266,9 +269,15 @@ def test_the_gusts_have_the_configured_level_and_correlation(betax):
     u1 = s.batch.S[:, gust].copy()
     s.step()
     u2 = s.batch.S[:, gust].copy()
-    for u in (u0, u1):
+    for u in (u0, u1, u2):
         np.testing.assert_allclose(u.std(), sigma, rtol=0.08)
+    # the correlation over 50 ticks (0.5 s = τ_c): a⁵⁰ = e⁻¹ = 0.368 (frozen gusts
+    # would give 1, a filter stepped at the 1 ms physics step e⁻¹⁰); its sampling
+    # error over 3000 pairs is ~0.016, the bound is 3 of those
     a = np.exp(-0.01 / tau_c)
-    corr = np.mean(u1 * u2) / np.mean(u1 * u1)
-    assert abs(corr - a) < 0.02, (corr, a)
+    corr50 = np.mean(u0 * u1) / np.mean(u0 * u0)
+    assert abs(corr50 - a**50) < 0.05, (corr50, a**50)
+    # and over one tick, a = 0.980: 1 − corr within 40 % of 1 − a (sampling ~18 %)
+    corr1 = np.mean(u1 * u2) / np.mean(u1 * u1)
+    assert abs((1 - corr1) / (1 - a) - 1) < 0.4, (corr1, a)
     s.close()

@@ -464,6 +464,41 @@ def test_a_diverged_vehicle_of_a_batch_has_the_row_it_has_alone():
     assert "batch ran" in res.reason(1) and "batch" not in res.reason(1, alone=True)
 
 
+def test_runs_that_differ_in_a_batch_wide_field_are_not_batched(tmp_path, monkeypatch):
+    """vehicle.allocation is the Simulator's, one for a batch: runs that differ in
+    it run in separate calls, and their rows are the ones they get alone."""
+    from phuav.sim.simulator import Simulator
+
+    seen = []
+    real = Simulator.run
+
+    def spy(self, *a, **k):
+        seen.append((self.N, self.allocation))
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Simulator, "run", spy)
+    vary = {"vehicle.allocation": "choice:clip,priority,priority-force", "vehicle.mass": "1.6:1.9"}
+    kw = dict(seed=2, duration=1.0, workers=1, progress=False,
+              overrides={"initial.twist": [3.0, 0.0, 0.0, 0.0, 0.0, 0.0]})  # fmt: skip
+    alone = run_sweep("free-flight", 6, vary, out=tmp_path / "a", chunk=1, **kw)
+    seen.clear()
+    batched = run_sweep("free-flight", 6, vary, out=tmp_path / "b", chunk=6, **kw)
+    counts = batched["vehicle.allocation"].value_counts().to_dict()
+    calls = {a: n for n, a in seen if n > 1}
+    assert calls and all(calls[a] == counts[a] for a in calls)  # one call per allocation
+    pd.testing.assert_frame_equal(stable(alone), stable(batched))
+    # the allocation does reach the runs: the rows differ between the modes
+    assert batched.groupby("vehicle.allocation")["max_attitude_error_deg"].mean().nunique() > 1
+
+
+def test_workers_that_die_at_start_up_stop_the_sweep_with_one_line(tmp_path, monkeypatch):
+    from phuav.app.sweep.runner import KILL_ENV
+
+    monkeypatch.setenv(KILL_ENV, "start")
+    with pytest.raises(ChildProcessError, match="died 3 times before running anything"):
+        sweep(tmp_path, n=4, workers=2, chunk=2)
+
+
 @pytest.mark.parametrize("always", [False, True], ids=["once", "always"])
 def test_a_dead_local_worker_costs_only_its_chunk(tmp_path, monkeypatch, always):
     """The worker running run 3 is killed (SIGKILL): once, the sweep runs that

@@ -117,6 +117,10 @@ MUTATIONS = [
     M("gust_filter", "model/environment.py", "u[i] = a * u[i] + b * n[i]",
       "u[i] = a * u[i] + n[i]", "the gust filter's noise gain σ√(1 − a²) dropped"),
     # --------------------------------------------------------- sensing
+    M("gust_corr", "model/environment.py",
+      "self.a = float(np.exp(-dt / wind.correlation_time))",
+      "self.a = float(np.exp(-0.1 * dt / wind.correlation_time))",
+      "the gusts' correlation time 10x too long"),
     M("position_noise_10x", "model/sensing.py", "Hm[a, 3] += sig[1] * nz[j, a]",
       "Hm[a, 3] += 10.0 * sig[1] * nz[j, a]", "position noise 10x"),
     M("gyro_noise_off", "model/sensing.py", "Tm[a] += sig[2] * nz[j, a]",
@@ -178,10 +182,11 @@ def _run(m: Mutation | None, python: str, timeout: float, tests=None) -> tuple[s
     last = lines[-1] if lines else ""
     if p.returncode == 0:
         return "survived", time.perf_counter() - t0, last
-    # by which test (an error at import or collection would say so instead)
-    failed = [x.split(" ")[1] for x in lines if x.startswith(("FAILED ", "ERROR "))]
-    by = failed[0].split("::")[-1] if failed else last
-    return "killed", time.perf_counter() - t0, by
+    failed = [x.split(" ")[1] for x in lines if x.startswith("FAILED ")]
+    if p.returncode == 1 and failed:  # a test's assertion saw it
+        return "killed", time.perf_counter() - t0, failed[0].split("::")[-1]
+    # an import, collection or compile error: the mutant broke the code, no test saw it
+    return "error", time.perf_counter() - t0, last
 
 
 def main(argv=None) -> int:
@@ -215,13 +220,15 @@ def main(argv=None) -> int:
         raise SystemExit(f"the unmutated copy fails its tests ({last}); fix that first")
     print(f"control: the unmutated copy passes {', '.join(files)} ({dt:.0f} s)")
     print(f"{len(chosen)} mutations; each runs its tests on a fresh copy (numba compiles)")
-    killed, survivors, equivalent = 0, [], []
+    killed, survivors, equivalent, errors = 0, [], [], []
     for k, m in enumerate(chosen, 1):
         verdict, dt, last = _run(m, sys.executable, a.timeout)
         print(f"[{k:2d}/{len(chosen)}] {m.name:22s} {verdict:9s} {dt:5.0f} s  {m.what}"
               + (f"  (by {last})" if verdict.startswith("killed") else ""), flush=True)  # fmt: skip
         if verdict.startswith("killed"):
             killed += 1
+        elif verdict == "error":
+            errors.append((m, last))
         elif m.equivalent:
             equivalent.append(m)
         else:
@@ -233,7 +240,10 @@ def main(argv=None) -> int:
         print(f"  equivalent: {m.name}: {m.equivalent}")
     for m, last in survivors:
         print(f"  SURVIVOR: {m.name} (src/phuav/{m.path}): {m.what}; tests said: {last}")
-    return 0 if not survivors else 1
+    for m, last in errors:
+        print(f"  ERROR (not a kill: the mutant does not run; make it a real change): "
+              f"{m.name}: {last}")  # fmt: skip
+    return 0 if not survivors and not errors else 1
 
 
 if __name__ == "__main__":

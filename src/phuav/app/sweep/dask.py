@@ -41,13 +41,22 @@ class NoWorkersError(RuntimeError):
 
 def _no_workers_timeout() -> float:
     v = os.environ.get("PHUAV_DASK_NO_WORKERS_S")
-    try:
-        return float(v) if v else NO_WORKERS_TIMEOUT_S
-    except ValueError:
+    if not v:
         return NO_WORKERS_TIMEOUT_S
+    try:
+        t = float(v)
+    except ValueError:
+        t = math.nan
+    if not (math.isfinite(t) and t > 0):
+        raise ValueError(
+            f"PHUAV_DASK_NO_WORKERS_S must be a number of seconds > 0; got {v!r} "
+            f"(unset it for the default, {NO_WORKERS_TIMEOUT_S:g} s)"
+        )
+    return t
 
 
 def _check_dask() -> None:
+    _no_workers_timeout()  # a bad PHUAV_DASK_NO_WORKERS_S is refused before anything runs
     for mod in ("dask", "distributed"):
         if importlib.util.find_spec(mod) is None:
             raise DaskMissingError(_DASK_HINT, name=mod)
@@ -85,6 +94,7 @@ def _execute_dask(job, ids, address, chunk, on_done) -> None:
                 on_done(f.result())
                 f.release()  # saved: a worker lost later need not compute it again
             if batch:
+                alone_since = None  # a result came: there was a worker
                 continue
             time.sleep(0.05)
             now = time.monotonic()

@@ -163,11 +163,16 @@ def _batch_key(p: _Prepared):
     if sim is None or type(sim.controller) is not EBPBC or sim.allocation_model is not None:
         return None
     d = p.sc.model_dump(mode="json")
-    for k in ("seed", "initial", "vehicle", "name", "description", "paper"):
+    for k in ("seed", "initial", "name", "description", "paper"):
         d.pop(k, None)
-    for k in ("K_t", "K_o", "K_d", "mass"):
+    for k in ("K_t", "K_o", "K_d", "mass"):  # the controller list holds these per vehicle
         d["controller"].pop(k, None)
-    return json.dumps([d, sim.vehicle.n_rotors], sort_keys=True, default=str)
+    vehicle = d.pop("vehicle")  # the vehicle list holds it per vehicle, except:
+    d["allocation"] = vehicle.get("allocation")  # the Simulator's, one for the batch
+    # and what the Simulator itself takes once for the batch, as it will use it
+    batch_wide = [sim.allocation, sim.ideal, sim.gravity, sim.controller.g, sim.timing,
+                  sim.sensing, sim.environment, sim.vehicle.n_rotors]  # fmt: skip
+    return json.dumps([d, [repr(x) for x in batch_wide]], sort_keys=True, default=str)
 
 
 def _run_batch(group: list[_Prepared]) -> list[dict]:

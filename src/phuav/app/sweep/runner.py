@@ -24,6 +24,8 @@ def _worker_init(kill_spec: str = "") -> None:
     """
     global _KILL_SPEC
     _KILL_SPEC = kill_spec
+    if kill_spec == "start":
+        os._exit(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     ppid = os.getppid()
 
@@ -63,7 +65,8 @@ def _pool_context():
 MAX_ATTEMPTS = 3
 #: Fault injection for the tests: ``RUN_ID`` makes the worker running that run
 #: die (SIGKILL) every time; ``RUN_ID:PATH`` only while PATH does not exist
-#: (it is created first, so the retry runs).
+#: (it is created first, so the retry runs); ``start`` makes every worker die
+#: as it starts, before it runs anything.
 KILL_ENV = "PHUAV_SWEEP_TEST_KILL_RUN"
 
 
@@ -104,25 +107,39 @@ def _execute_local(job, chunks, workers, on_done, on_start) -> None:
     suspects: list = []
     marks = tempfile.mkdtemp(prefix="phuav-sweep-marks-")
     first = True
+    idle = 0  # pools in a row that died before any chunk started
     try:
         while todo or suspects:
             if todo:
+                n_before = len(todo)
                 todo, hit = _pool_round(job, todo, workers, on_done,
                                         on_start if first else None, marks)  # fmt: skip
                 first = False
                 suspects += hit
-                continue
-            ids, tries = suspects.pop(0)
-            _, hit = _pool_round(job, [(ids, tries)], 1, on_done, None, marks)
-            if not hit:
-                continue  # it ran: it was a neighbour of the run that killed
-            tries += 1  # alone in its pool: it killed its worker
-            if len(ids) > 1:
-                suspects += [([i], tries - 1) for i in ids]  # find which of its runs
-            elif tries >= MAX_ATTEMPTS:
-                on_done([_lost_row(job, i, tries) for i in ids])
+                idle = idle + 1 if todo and not hit and len(todo) == n_before else 0
             else:
-                suspects.append((ids, tries))
+                ids, tries = suspects.pop(0)
+                waiting, hit = _pool_round(job, [(ids, tries)], 1, on_done, None, marks)
+                if waiting:  # the lone worker died before it started the chunk
+                    suspects.insert(0, (ids, tries))
+                    idle += 1
+                elif hit:  # alone in its pool, it killed its worker
+                    idle = 0
+                    tries += 1
+                    if len(ids) > 1:
+                        suspects += [([i], tries - 1) for i in ids]  # find which of its runs
+                    elif tries >= MAX_ATTEMPTS:
+                        on_done([_lost_row(job, i, tries) for i in ids])
+                    else:
+                        suspects.append((ids, tries))
+                else:
+                    idle = 0  # it ran: it was a neighbour of the run that killed
+            if idle >= MAX_ATTEMPTS:
+                raise ChildProcessError(
+                    f"the sweep's worker processes died {idle} times before running "
+                    "anything (killed at start-up, out of memory, a broken install?); the "
+                    "finished runs are saved: run the same command again, or with --workers 1"
+                )
     finally:
         shutil.rmtree(marks, ignore_errors=True)
 
@@ -145,11 +162,11 @@ def _pool_round(job, todo, workers, on_done, on_start, marks):
     futures = {}
     finished = set()
     try:
-        for key, (ids, _) in enumerate(todo):
-            futures[ex.submit(_marked_chunk, job, ids, key, marks)] = key
-        if on_start is not None:
-            on_start()  # after the workers are forked: the progress bar runs a thread
-        try:
+        try:  # a worker may die while chunks are still being submitted, too
+            for key, (ids, _) in enumerate(todo):
+                futures[ex.submit(_marked_chunk, job, ids, key, marks)] = key
+            if on_start is not None:
+                on_start()  # after the workers are forked: the progress bar runs a thread
             for f in as_completed(futures):
                 on_done(f.result())
                 finished.add(futures[f])
