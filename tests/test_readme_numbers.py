@@ -105,3 +105,13 @@ def test_the_digits_helper_can_fail():
         _to_digits(1.2356, "1.235")
     with pytest.raises(AssertionError):
         _to_digits(1.30e-8, "1.18e-08")
+
+
+@pytest.mark.parametrize("ideal, residual", [(False, "3.4e-10"), (True, "1.2e-10")])
+def test_the_free_flight_numbers(ideal, residual):
+    """ "Both runs settle in about 17 s; the energy-balance residuals are 3.4e-10 J
+    and 1.2e-10 J" (realistic, then ideal actuation)."""
+    _quoted("17 s; the energy-balance residuals are 3.4e-10 J and 1.2e-10 J")
+    s = phuav.simulate(phuav.scenario("free-flight", ideal=ideal), quiet_warnings=True).summary()
+    _to_digits(s["settling_time_s"], "17")
+    _to_digits(s["energy_balance_residual_J"], residual)
