@@ -622,3 +622,27 @@ def test_a_dask_cluster_without_workers_stops_the_sweep_with_one_line(tmp_path, 
             sweep(tmp_path, n=4, scheduler=cluster.scheduler_address, chunk=1, plot=False)
     finally:
         cluster.close()
+
+
+def test_a_dask_chunk_that_kills_every_worker_gets_rows_that_say_so(tmp_path):
+    pytest.importorskip("distributed")
+    import dask
+    from dask.distributed import LocalCluster
+
+    from phuav.app.sweep.job import DASK_KILL_ENV
+
+    # tasks wait on the scheduler, not on the worker: Dask blames every task a
+    # dying worker holds, and only the poisoned chunk's should fail here
+    with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+        cluster = LocalCluster(n_workers=1, threads_per_worker=1, host="127.0.0.1",
+                               processes=True, dashboard_address=None,
+                               env={DASK_KILL_ENV: "3"})  # fmt: skip
+        try:
+            df = sweep(tmp_path, n=6, scheduler=cluster.scheduler_address, chunk=2, plot=False)
+        finally:
+            cluster.close()
+    assert df["run_id"].tolist() == list(range(6))
+    bad = df["run_id"].isin([2, 3])
+    assert (df.loc[bad, "status"] == "error").all()
+    assert df.loc[bad, "reason"].str.contains("a Dask worker died running its chunk").all()
+    assert (df.loc[~bad, "status"] == "finished").all()

@@ -2,6 +2,9 @@
 
 A worker that dies has its chunks rescheduled by Dask (``retries=2``); the
 parent writes the part files, so the workers need no shared file system.  A
+chunk whose worker dies at every try (Dask's ``KilledWorker``) gets rows that
+say so, and the sweep goes on (Dask blames every task its dying worker held,
+so with tasks queued on the workers an innocent chunk can share that fate).  A
 cluster left with no workers at all for :data:`NO_WORKERS_TIMEOUT_S` seconds
 (``PHUAV_DASK_NO_WORKERS_S`` overrides it) stops the sweep with one line,
 keeping what is done.
@@ -65,6 +68,9 @@ def _check_dask() -> None:
 def _execute_dask(job, ids, address, chunk, on_done) -> None:
     _check_dask()
     from dask.distributed import Client, as_completed
+    from distributed import KilledWorker
+
+    from phuav.app.sweep.job import _failed_row
 
     client = Client(address, timeout="30s")
     futures = []
@@ -73,6 +79,7 @@ def _execute_dask(job, ids, address, chunk, on_done) -> None:
             threads = sum(client.nthreads().values()) or 1
             chunk = max(1, min(50, math.ceil(len(ids) / (4 * threads))))
         token = hashlib.sha256(json.dumps([job.sha256, job.seed]).encode()).hexdigest()[:10]
+        chunks = _chunks(ids, chunk)
         futures = [
             client.submit(
                 _run_chunk,
@@ -82,8 +89,9 @@ def _execute_dask(job, ids, address, chunk, on_done) -> None:
                 pure=False,
                 key=f"phuav-sweep-{token}-{c[0]}-{uuid.uuid4().hex[:6]}",
             )
-            for c in _chunks(ids, chunk)
+            for c in chunks
         ]
+        runs_of = {f.key: c for f, c in zip(futures, chunks)}
         ac = as_completed(futures)
         timeout = _no_workers_timeout()
         alone_since = None  # when the cluster was last seen without workers
@@ -91,7 +99,15 @@ def _execute_dask(job, ids, address, chunk, on_done) -> None:
         while not ac.is_empty():
             batch = ac.next_batch(block=False)
             for f in batch:
-                on_done(f.result())
+                try:
+                    rows = f.result()
+                except KilledWorker as e:  # its worker died every time Dask tried it
+                    c = runs_of[f.key]
+                    why = (f"a Dask worker died running its chunk (runs {c[0]}-{c[-1]}) at "
+                           "every try (killed, or out of memory?): "
+                           f"{str(e).splitlines()[0]}")  # fmt: skip
+                    rows = [_failed_row(job, i, why) for i in c]
+                on_done(rows)
                 f.release()  # saved: a worker lost later need not compute it again
             if batch:
                 alone_since = None  # a result came: there was a worker

@@ -219,9 +219,17 @@ def _run_one(job: _Job, i: int) -> dict:
     return _run_alone(_prepare(job, i))
 
 
+#: Fault injection for the tests, on Dask workers (set in their environment):
+#: the worker running this run id dies (the local pool has its own, runner.KILL_ENV).
+DASK_KILL_ENV = "PHUAV_SWEEP_TEST_KILL_RUN_DASK"
+
+
 def _run_chunk(job: _Job, ids: list[int]) -> list[dict]:
     """Run the given run ids (a task of the pool or of Dask): those that differ
     only per vehicle share one batched Simulator call; rows in the order of ids."""
+    spec = os.environ.get(DASK_KILL_ENV)
+    if spec and int(spec) in ids:
+        os._exit(1)
     prepared = [_prepare(job, int(i)) for i in ids]
     groups: dict = {}
     for k, p in enumerate(prepared):
