@@ -333,7 +333,7 @@ class GustState:
 
     def __init__(self, wind: Wind | None, n: int, dt: float, rngs):
         self.wind = wind
-        self.rngs = list(rngs)
+        self.rngs = rngs  # a sequence, read only for the noises that are on
         self.u = np.zeros((n, 3))
         self.mean = np.zeros(3) if wind is None else np.asarray(wind.mean, dtype=np.float64)
         self.active = wind is not None and wind.gust_std > 0
@@ -371,7 +371,7 @@ class SensorState:
     def __init__(self, wall: Wall | None, n: int, dt: float, rngs):
         self.wall = wall
         self.sensor = wall.sensor if wall is not None else ForceSensor(0.0, torque_noise_std=0.0)
-        self.rngs = list(rngs)
+        self.rngs = rngs  # a sequence, read only for the noises that are on
         s = self.sensor
         fc = s.cutoff_hz
         self.alpha = 1.0 if fc <= 0 else 1.0 - float(np.exp(-2 * np.pi * fc * dt))

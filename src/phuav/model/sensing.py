@@ -162,7 +162,7 @@ class Estimator:
     """
 
     def __init__(self, sensing: Sensing, control_dt: float, rngs):
-        self.rngs = list(rngs)
+        self.rngs = rngs  # a sequence, read only for the noises that are on
         self.delay = int(round(sensing.latency / control_dt))
         s = sensing
         self.sig = np.array(

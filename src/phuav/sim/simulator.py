@@ -77,7 +77,7 @@ from phuav.sim import kernel as K
 from phuav.sim import loop as L
 from phuav.sim.results import Result, RunStats, energy_constants
 
-__all__ = ["Session", "Simulator", "simulate_closed_loop", "vehicle_streams"]
+__all__ = ["Session", "Simulator", "simulate_closed_loop", "vehicle_stream", "vehicle_streams"]
 
 Reference = Callable[[float], np.ndarray]
 
@@ -428,10 +428,10 @@ class Simulator:
             has_energy = False
         env = np.broadcast_to(self.environment.params(), (N, E_SIZE)).copy()
         env0 = env.copy()  # the loop withdraws a wall at its `until`: keep the start
-        gens = [vehicle_streams(s, i) for s, i in self._seeds]
-        gust = GustState(self.environment.wind, N, dt_c, [g[0] for g in gens])
-        fsensor = SensorState(self.environment.wall, N, dt_c, [g[2] for g in gens])
-        est = Estimator(self.sensing, dt_c, [g[1] for g in gens])
+        gens = [_LazyStreams(self._seeds, j) for j in range(len(_STREAMS))]
+        gust = GustState(self.environment.wind, N, dt_c, gens[0])
+        fsensor = SensorState(self.environment.wall, N, dt_c, gens[2])
+        est = Estimator(self.sensing, dt_c, gens[1])
 
         # the loop's settings (phuav.sim.loop.SETTINGS)
         gp = np.zeros(L.SETTINGS.size)
@@ -507,7 +507,7 @@ class Simulator:
             streams=streams, n_kinds=sum(st.n_kinds for st in streams), est=est, stats=stats,
             times=times, refs=refs, I6=I6, veh=veh, env0=env0, cm=cm, compiled=compiled,
             has_energy=has_energy, state_names=state_names, log_every=log_every,
-            summary_only=summary_only, gust=gust, restart_rngs=[g[3] for g in gens],
+            summary_only=summary_only, gust=gust, restart_rngs=gens[3],
         )  # fmt: skip
 
     def _finish(self, r: _Run, duration: float) -> Result:
@@ -593,19 +593,48 @@ class _Run:
 _VEHICLE_KEY = 0x7E41C1E
 
 
-def vehicle_streams(seed: int, index: int) -> list[np.random.Generator]:
-    """The random generators of vehicle ``index`` of a run seeded ``seed``: its
-    wind gusts, estimate noise, wall-sensor noise and (a :class:`Session`'s)
-    restarts, in that order.
+#: The streams of a vehicle, in the order of their spawn keys.
+_STREAMS = ("wind", "sensing", "force", "restart")
 
-    They are the children of ``SeedSequence(seed)`` for vehicle 0 (a single
-    run's streams) and of ``SeedSequence(seed, spawn_key=(_VEHICLE_KEY, index))``
-    for the others: independent of the batch size and of the other vehicles.
+
+def vehicle_stream(seed: int, index: int, j: int) -> np.random.Generator:
+    """Generator ``j`` of vehicle ``index`` of a run seeded ``seed`` (``j`` in
+    0 .. 3: its wind gusts, estimate noise, wall-sensor noise and a
+    :class:`Session`'s restarts).
+
+    The j-th child of ``SeedSequence(seed)`` for vehicle 0 (a single run's
+    streams) and of ``SeedSequence(seed, spawn_key=(_VEHICLE_KEY, index))`` for
+    the others, built directly (a child is the seed sequence whose spawn key is
+    its parent's plus j): independent of the batch size and of the other vehicles.
     """
-    root = np.random.SeedSequence(seed)
-    if index:
-        root = np.random.SeedSequence(seed, spawn_key=(_VEHICLE_KEY, int(index)))
-    return [np.random.Generator(np.random.PCG64(c)) for c in root.spawn(4)]
+    key = (int(j),) if not index else (_VEHICLE_KEY, int(index), int(j))
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=key)))
+
+
+def vehicle_streams(seed: int, index: int) -> list[np.random.Generator]:
+    """The four generators of vehicle ``index`` (:func:`vehicle_stream`)."""
+    return [vehicle_stream(seed, index, j) for j in range(len(_STREAMS))]
+
+
+class _LazyStreams:
+    """Generator ``j`` of every vehicle, each made on its first use (~13 µs
+    apiece: a batch without that noise never makes them)."""
+
+    def __init__(self, seeds, j: int):
+        self.seeds, self.j, self._made = seeds, j, {}
+
+    def __len__(self) -> int:
+        return len(self.seeds)
+
+    def __getitem__(self, i: int) -> np.random.Generator:
+        g = self._made.get(i)
+        if g is None:
+            s, k = self.seeds[i]
+            g = self._made[i] = vehicle_stream(s, k, self.j)
+        return g
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
 
 
 def _vehicle_seeds(seed, N: int) -> list[tuple[int, int]]:
