@@ -143,16 +143,21 @@ MUTATIONS = [
 ]  # fmt: skip
 
 
-def _apply(tree: Path, m: Mutation) -> None:
-    f = tree / "src" / "phuav" / m.path
-    text = f.read_text()
+def _source(tree: Path, m: Mutation) -> str:
+    """The text of the file ``m`` mutates in ``tree``, checked to hold ``m.old`` once."""
+    text = (tree / "src" / "phuav" / m.path).read_text()
     n = text.count(m.old)
     if n != 1:
         raise SystemExit(
             f"mutation {m.name!r}: its text occurs {n} times in src/phuav/{m.path}; "
             "update the entry in tools/mutate.py to the code as it is now"
         )
-    f.write_text(text.replace(m.old, m.new))
+    return text
+
+
+def _apply(tree: Path, m: Mutation) -> None:
+    text = _source(tree, m)
+    (tree / "src" / "phuav" / m.path).write_text(text.replace(m.old, m.new))
 
 
 def _run(m: Mutation | None, python: str, timeout: float, tests=None) -> tuple[str, float, str]:
@@ -208,12 +213,7 @@ def main(argv=None) -> int:
             print(f"{m.name:22s} src/phuav/{m.path:22s} {m.what}")
         return 0
     for m in chosen:  # every entry still matches the code, before anything runs
-        text = (ROOT / "src" / "phuav" / m.path).read_text()
-        if text.count(m.old) != 1:
-            raise SystemExit(
-                f"mutation {m.name!r}: its text occurs {text.count(m.old)} times in "
-                f"src/phuav/{m.path}; update the entry in tools/mutate.py"
-            )
+        _source(ROOT, m)
     files = sorted({t for m in chosen for t in m.tests})
     verdict, dt, last = _run(None, sys.executable, a.timeout, files)
     if verdict != "survived":  # the copy itself must pass, or every mutant looks killed

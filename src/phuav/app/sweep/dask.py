@@ -58,15 +58,18 @@ def _no_workers_timeout() -> float:
     return t
 
 
-def _check_dask() -> None:
-    _no_workers_timeout()  # a bad PHUAV_DASK_NO_WORKERS_S is refused before anything runs
+def _check_dask() -> float:
+    """Refuse a missing Dask or a bad ``PHUAV_DASK_NO_WORKERS_S`` before anything
+    runs; returns the no-workers timeout (s)."""
+    timeout = _no_workers_timeout()
     for mod in ("dask", "distributed"):
         if importlib.util.find_spec(mod) is None:
             raise DaskMissingError(_DASK_HINT, name=mod)
+    return timeout
 
 
 def _execute_dask(job, ids, address, chunk, on_done) -> None:
-    _check_dask()
+    timeout = _check_dask()
     from dask.distributed import Client, as_completed
     from distributed import KilledWorker
 
@@ -93,7 +96,6 @@ def _execute_dask(job, ids, address, chunk, on_done) -> None:
         ]
         runs_of = {f.key: c for f, c in zip(futures, chunks)}
         ac = as_completed(futures)
-        timeout = _no_workers_timeout()
         alone_since = None  # when the cluster was last seen without workers
         checked = time.monotonic()
         while not ac.is_empty():
