@@ -1,12 +1,15 @@
-"""Every number the README quotes for the two experiments, to the precision it
-quotes (issue [4b/6] item 2): the runs are seeded, so the numbers are the
-README's or the README is out of date.  Each value is checked to within half a
+"""Every number the README quotes for the two experiments, free flight, and the
+tables of "Passivity at the actuator limits" (the failing cases with and without
+the tank and the priority allocation, wall-push-stiff, the stronger wind over
+seeds 0-11, the contact loss), to the precision it quotes (issue [4b/6] item 2):
+the runs are seeded, so the numbers are the README's or the README is out of date.  Each value is checked to within half a
 unit of its last printed digit; the paper-versus-simulation rows as printed.
 
 The references are the README's own text (copied here, not computed); if a
 change of the model moves one of them, update both, and say why in the commit.
 """
 
+import warnings
 from pathlib import Path
 
 import pytest
@@ -115,3 +118,174 @@ def test_the_free_flight_numbers(ideal, residual):
     s = phuav.simulate(phuav.scenario("free-flight", ideal=ideal), quiet_warnings=True).summary()
     _to_digits(s["settling_time_s"], "17")
     _to_digits(s["energy_balance_residual_J"], residual)
+
+
+# ---------------------------------------------------------------- issue [2/6]'s tables
+# The README's "Passivity at the actuator limits" section: each failing case of the
+# issue, with the paper's controller, the priority allocation, the tank, and both.
+BOTH = ["controller.tank.enabled=true", "vehicle.allocation=priority"]
+PRIORITY = ["vehicle.allocation=priority"]
+TANK = ["controller.tank.enabled=true"]
+K20 = "controller.K_t=[20,20,20]"
+WIND = ["environment.wind.mean=[0,-0.5,0]", "environment.wind.gust_std=0.5"]
+
+
+def _sim(name, *over):
+    return phuav.simulate(phuav.scenario(name, overrides=list(over)), quiet_warnings=True)
+
+
+def _lost_after_40(res):
+    """The share of the ticks after t = 40 s (the push) with the tip off the wall
+    (normal force ≤ 0.5 N: a bounce, not the sensor's noise)."""
+    d = res.to_pandas()
+    return float((d[d.t > 40].force_normal <= 0.5).mean())
+
+
+@pytest.mark.parametrize(
+    "name, over, t_end, text",
+    [
+        ("wall-push", [K20], "116", "diverges at t = 116 s (895 N)"),
+        ("wall-push", [K20, *PRIORITY], "124", "| diverges at 124 s |"),
+        ("wall-push", [K20, *TANK], "133", "| diverges at 133 s |"),
+        ("wall-push", ["sensing.latency=0.02"], "20.5", "diverges at first contact, 20.5 s"),
+        ("wall-push", ["sensing.latency=0.02", *PRIORITY], "15.8", "| diverges at 15.8 s |"),
+        ("wall-push", ["sensing.latency=0.03"], "27.35", "| diverges at 27.35 s |"),
+        ("wall-push", ["controller.K_t=[50,50,50]"], "76", "diverges at 76 s (on wall-push)"),
+        ("wall-push-stiff", ["controller.K_t=[50,50,50]"], "88", "diverges at 88 s (open)"),
+    ],
+)
+def test_the_cases_that_diverge(name, over, t_end, text):
+    res = _sim(name, *over)
+    assert not res.ok and "diverged" in res.reason()
+    _to_digits(res.end_time(0), t_end)
+    if t_end == "116":
+        _to_digits(res.summary()["max_force_normal_N"], "895")
+    _quoted(text)
+
+
+@pytest.mark.parametrize(
+    "name, over, peak, att, lost",
+    [
+        ("wall-push", ["sensing.latency=0.02", *TANK], None, "40", None),
+        ("wall-push", ["sensing.latency=0.02", *BOTH], "11.2", "22", "0.3"),
+        ("wall-push", ["sensing.latency=0.03", *BOTH], "11.3", "23", "0.15"),
+        ("wall-push-stiff", ["sensing.latency=0.02"], "14.3", "46", "0.1"),
+        ("wall-push-stiff", ["sensing.latency=0.03"], "20.4", "58", "0.1"),
+    ],
+)
+def test_the_cases_that_hold(name, over, peak, att, lost):
+    res = _sim(name, *over)
+    s = res.summary()
+    assert res.ok, res.reason()
+    _to_digits(s["max_attitude_error_deg"], att)
+    if peak is not None:
+        _to_digits(s["max_force_normal_N"], peak)
+        _to_digits(100.0 * _lost_after_40(res), lost)
+    _quoted(
+        "**holds** (40° max attitude error)",
+        "**holds**: 11.2 N peak, 22°, contact lost 0.3 %",
+        "**holds**: 11.3 N peak, 23°, contact lost 0.15 %",
+        "**holds**: 14.3 / 20.4 N peak, 46° / 58° max attitude error, contact lost 0.1 %",
+    )
+
+
+def test_thirty_ms_with_the_tank_alone_flips_over_at_the_wall():
+    """ "flips over at the wall (not held)": the run ends, but upside down."""
+    s = _sim("wall-push", "sensing.latency=0.03", *TANK).summary()
+    assert s["max_attitude_error_deg"] > 170.0 and s["max_force_normal_N"] > 100.0
+    _quoted("flips over at the wall (not held)")
+
+
+def test_the_wall_push_stiff_numbers():
+    """The table's "both" cell for K_t = 20 (the built-in wall-push-stiff; the same
+    run as `wall-push --set K_t=[20,20,20]` with the tank and priority) and the
+    paragraph under the table."""
+    res = _sim("wall-push-stiff")
+    same = _sim("wall-push", K20, *BOTH)
+    assert res.to_pandas().equals(same.to_pandas())
+    s, d = res.summary(), res.to_pandas()
+    _to_digits(d[d.t > 140].force_normal.mean(), "11.5")
+    _to_digits(s["max_force_normal_N"], "13.0")
+    _to_digits(s["max_attitude_error_deg"], "34")
+    _to_digits(d[d.t <= 97].E_ref.iloc[-1], "4.5")  # the ramp's spring energy by 97 s
+    assert 96.0 < d[d.ctrl_tank <= 0.1 + 1e-6].t.iloc[0] < 97.0  # the tank empties
+    end = d.iloc[-1]
+    _to_digits(end.x_d - end.ctrl_sp_9, "0.27")  # the virtual set-point's retreat
+    _to_digits(s["time_saturated_s"][4], "82")  # rotor 5 at idle
+    _to_digits(s["energy_balance_residual_J"], "1.2e-8")
+    _to_digits(s["energy_balance_relative"], "2.6e-9")
+    _to_digits(end.ctrl_tank_ref, "3.43")
+    assert abs(end.ctrl_tank_ref / end.E_ref - 1.0) < 0.001  # "agrees ... to 0.1 %"
+    assert 0.1 - 1e-12 <= d.ctrl_tank.min() and d.ctrl_tank.max() <= 10.0 + 1e-12
+    assert end.ctrl_tank_unpaid == 0.0
+    _quoted(
+        "11.5 N over the last 20 s (13.0 N peak), 34° max attitude error",
+        "4.5 J by t = 97 s",
+        "ends 0.27 m short",
+        "sits at idle\nfor 82 s",
+        "(1.2e-8 J, 2.6e-9 of\nmax H_cl)",
+        "(3.43 J net at the end,",
+        "`E_ref` to 0.1 %",
+    )
+
+
+@pytest.mark.parametrize(
+    "over, seed3, lo, hi",
+    [
+        ([], "8.1", "0.8", "11.5"),
+        (PRIORITY, "7.8", "0.8", "11.5"),
+        (BOTH, "8.9", "0.8", "12.4"),
+        (["vehicle.allocation=priority-force"], "7.9", None, None),
+    ],
+)
+def test_the_stronger_wind_drifts(over, seed3, lo, hi):
+    """The tilted hover in 0.5 m/s of wind and 0.5 m/s of gusts, seeds 0–11 (seed 3
+    the issue's): the largest position error of each run."""
+    seeds = range(12) if lo is not None else [3]
+    drift = {k: _sim("tilted-hover", *WIND, *over, f"seed={k}").summary() for k in seeds}
+    drift = {k: s["max_position_error_m"] for k, s in drift.items()}
+    _to_digits(drift[3], seed3)
+    if lo is not None:
+        _to_digits(min(drift.values()), lo)
+        _to_digits(max(drift.values()), hi)
+    if not over:  # the section on the wind quotes the paper's controller over seeds 0-7
+        _to_digits(max(drift[k] for k in range(8)), "10.8")
+        _quoted("drifts 0.8–10.8 m over\n  seeds 0–7")
+    _quoted("drifts 8.1 m (seeds 0–11: 0.8–11.5 m) | 7.8 m (0.8–11.5 m); `priority-force`: "
+            "7.9 m | — | 8.9 m (0.8–12.4 m)")  # fmt: skip
+
+
+def test_the_contact_loss_table():
+    from phuav.app.schema import build, load_scenario
+    from phuav.sim.results import contact_loss_metrics
+
+    cells = {
+        "true": ("2.90", "8.3", "0.94", "0.77", "0.866", "1.4e-8"),
+        "false": ("4.33", "10.1", "1.04", "0.93", "0.867", "1.9e-8"),
+    }
+    speed = {}
+    for tank, quoted in cells.items():
+        over = [f"controller.tank.enabled={tank}"]
+        res = _sim("contact-loss", *over)
+        with warnings.catch_warnings():  # its K_o's Assumption 1 warning, as in _sim
+            warnings.simplefilter("ignore")
+            sim, _, _ = build(load_scenario("contact-loss", overrides=over))
+        w = sim.environment.wall
+        m = contact_loss_metrics(res, w.until, w.point, w.normal, sim.vehicles[0].H_B_E[:3, 3])
+        d = res.to_pandas()
+        got = (m["spring_energy_before_J"], d[(d.t > 70) & (d.t < 80)].force_normal.mean(),
+               m["peak_speed_after_m_s"], m["peak_kinetic_energy_after_J"],
+               m["overshoot_past_wall_m"], res.summary()["energy_balance_residual_J"])  # fmt: skip
+        for g, q in zip(got, quoted):
+            _to_digits(g, q)
+        speed[tank] = m["peak_speed_after_m_s"]
+        if tank == "true":
+            b = d[d.t < 80].iloc[-1]
+            _to_digits(0.85 - (b.x_d - b.ctrl_sp_9), "0.70")  # the virtual set-point's depth
+            _to_digits(d[(d.t > 80) & (d.t <= 82)].ctrl_tank.max(), "3.0")  # the refill
+    _to_digits(100.0 * (1.0 - speed["true"] / speed["false"]), "9")
+    _to_digits(0.5 * 12.0 * 0.85**2, "4.33")
+    _quoted("| 2.90 J | 8.3 N | 0.94 m/s | 0.77 J | 0.866 m |",
+            "| 4.33 J (½ · 12 · 0.85²) | 10.1 N (saturated) | 1.04 m/s | 0.93 J | 0.867 m |",
+            "1.4e-8 J, 1.9e-8 J without the tank", "stops 0.70 m into the wall, at 8.3 N",
+            "differs by 9 % in speed", "(to 3.0 J within 2 s)")  # fmt: skip
