@@ -1,6 +1,9 @@
 """Bad input gets one line naming the field and the fix ([4/6] item 1, a first
 corpus): each case is a scenario override of a built-in and the fragment its
-message must hold; none may run, and none may give a traceback at the CLI."""
+message must hold; none may run, and none may give a traceback at the CLI.
+
+Tolerances: almost every check here is on a message; the one numerical check
+(so3_log on a proper rotation) is to double round-off."""
 
 from __future__ import annotations
 
@@ -160,7 +163,8 @@ def test_the_public_se3_maps_refuse_a_matrix_off_so3():
     for fn in (se3.log, se3.inv, se3.Ad):
         with pytest.raises(ValueError, match="not on SO\\(3\\)"):
             fn(H)
-    np.testing.assert_allclose(se3.so3_log(se3.rot_z(0.3)), [0.0, 0.0, 0.3])  # on SO(3): fine
+    # on SO(3): fine, to round-off (observed exact)
+    np.testing.assert_allclose(se3.so3_log(se3.rot_z(0.3)), [0.0, 0.0, 0.3], rtol=1e-15, atol=0)
 
 
 @pytest.mark.parametrize(

@@ -1,4 +1,9 @@
-"""The command line and scenario files, as a user meets them."""
+"""The command line and scenario files, as a user meets them.
+
+Tolerances: the log's formats (CSV, Parquet, MAT) store every float exactly,
+so they are compared by exact equality; the clock is k × 10 ms, to round-off;
+a diverging run's end time is a specification (it stops early), not an
+accuracy."""
 
 import json
 import subprocess
@@ -45,7 +50,7 @@ def test_run_writes_log_metadata_and_plots(tmp_path):
     assert out.returncode == 0, out.stderr
     df = pd.read_csv(tmp_path / "log.csv")
     assert set(REQUIRED) <= set(df.columns)
-    assert df["t"].iloc[-1] == pytest.approx(2.0)
+    assert df["t"].iloc[-1] == pytest.approx(2.0, rel=1e-12)  # k × 10 ms: round-off
     meta = json.loads((tmp_path / "metadata.json").read_text())
     assert meta["phuav_version"] == phuav.__version__
     assert meta["scenario"]["name"] == "free-flight"
@@ -53,11 +58,12 @@ def test_run_writes_log_metadata_and_plots(tmp_path):
     for f in ["overview.png", "energy.png", "log.parquet", "log.mat"]:
         assert (tmp_path / f).stat().st_size > 0
     pq = pd.read_parquet(tmp_path / "log.parquet")
-    np.testing.assert_allclose(pq["x"], df["x"], rtol=1e-11, atol=1e-12)
+    # every float written exactly (README), in each format: observed bit-identical
+    np.testing.assert_array_equal(pq["x"], df["x"])
     from scipy.io import loadmat
 
     m = loadmat(tmp_path / "log.mat")
-    np.testing.assert_allclose(m["energy"].ravel(), pq["energy"], rtol=1e-15)
+    np.testing.assert_array_equal(m["energy"].ravel(), pq["energy"])
 
 
 def test_same_seed_same_files_byte_for_byte(tmp_path):
@@ -127,7 +133,7 @@ def test_a_diverging_run_exits_non_zero_and_keeps_its_log(tmp_path):
     assert r.returncode == 3, r.stdout + r.stderr
     assert "diverged" in r.stdout
     df = pd.read_csv(tmp_path / "o" / "log.csv")
-    assert df["t"].iloc[-1] < 400.0
+    assert df["t"].iloc[-1] < 400.0  # a spec: it stops early (observed at 26.4 s)
 
 
 def test_limits_command_prints_the_limits():

@@ -4,6 +4,14 @@ Section VI: passivity (51), (54); almost-global asymptotic stability of
 (I, 0) with the three other equilibria (50) unstable; the tip impedance (55);
 and the energy bookkeeping that makes these checkable with saturation,
 sensing and contact (Remark 3).
+
+Tolerances, by class: energy balances close to RKMK4/RK4 truncation error at
+h = 1 ms (deterministic, so bounds sit ~2-10x above the observed residual);
+stability and convergence checks are bounded a few times above the observed,
+deterministic decay (at 1e-15 m the round-off floor); copies of the same
+number (summary vs full log, sensor vs contact force) agree to double
+round-off; "it really happened" guards (saturation, contact, wind work) sit
+well below the observed value and only check the scenario exercises the term.
 """
 
 import warnings
@@ -54,7 +62,8 @@ def random_rotations(rng, n):
 def test_ideal_energy_balance_closes_and_H_cl_never_rises():
     # (51): with ideal actuation dH_cl/dt = −Tᵀ K_d T.  The dissipation is
     # integrated by the same RKMK4 stages as the state, so the balance closes to
-    # the integrator's truncation error (~1e-10 J here), well inside 1e-8 J.
+    # the integrator's truncation error at h = 1 ms: observed 4.5e-9 J (both
+    # balances), 2.2x under 1e-8 J; deterministic (no noise), so the margin holds.
     veh = Hexarotor.betax()
     ctrl = controller(veh, K_o=(0.8, 0.8, 0.5))
     H0 = se3.make_pose(se3.rpy_to_R(*np.radians([20, 20, 90])), [0.6, -0.6, -0.5])
@@ -63,9 +72,11 @@ def test_ideal_energy_balance_closes_and_H_cl_never_rises():
     assert res.ok
     assert np.max(np.abs(s["balance"][:, 0])) < 1e-8
     H_cl = s["H_cl"][:, 0]
-    # never rises beyond integration error (1e-9 J per 10 ms tick)
+    # never rises: 1e-9 J per 10 ms tick allows integration error late in the run
+    # (where the decrease is slowest); observed max ΔH_cl = −3.2e-9 J, it always falls
     assert np.max(np.diff(H_cl)) < 1e-9
-    assert H_cl[-1] < 1e-3 * H_cl[0]
+    # exponential decay, deterministic: observed H_cl(30 s) = 1.0e-7 H_cl(0)
+    assert H_cl[-1] < 1e-6 * H_cl[0]
     # the physical energy balance, independent of the controller, closes too
     assert np.max(np.abs(s["balance_phys"][:, 0])) < 1e-8
 
@@ -73,10 +84,11 @@ def test_ideal_energy_balance_closes_and_H_cl_never_rises():
 def test_realistic_energy_balance_closes_with_saturation_noise_and_latency():
     # With a 100 Hz zero-order hold, motor lag, clipping, mocap noise and latency the
     # passivity argument's ΔW term is non-zero (Remark 3); it is integrated too, so
-    # the balance still closes to integration error.
+    # the balance still closes to integration error.  The paper's 10 ms of latency:
+    # with 20 ms these gains lose the vehicle (257 m away after 15 s).
     veh = Hexarotor.betax()
     ctrl = controller(veh)
-    sens = Sensing(position_noise=1e-3, attitude_noise=3e-3, gyro_noise=1e-2, latency=0.02)
+    sens = Sensing(position_noise=1e-3, attitude_noise=3e-3, gyro_noise=1e-2, latency=0.01)
     H0 = se3.make_pose(se3.rpy_to_R(*np.radians([35, 0, 60])), [1.0, 0.0, 0.0])
     res = Simulator(veh, ctrl, sensing=sens, seed=3).run(15.0, H0=H0)
     half = Simulator(veh, ctrl, sensing=sens, seed=3, timing=Timing(physics_dt=5e-4)).run(
@@ -84,21 +96,28 @@ def test_realistic_energy_balance_closes_with_saturation_noise_and_latency():
     )
     s = res.series
     assert res.ok
+    # it recovers from the 35° start: observed 1.7 mm left, the 1 mm noise's level
+    assert res.summary()["final_position_error_m"] < 1e-2
     assert np.any(s["sat_lo"][:, 0])  # the rotors did saturate
+    # guards, not accuracies (observed 70 J and 67 J)
     assert abs(s["acc"][-1, 0, K.A.E_mismatch]) > 1e-3  # and ΔW did work
     # the clipping's own share ∫ Tᵀ ΔW_c is reported apart (Remark 3); it is zero
     # (to round-off of M M⁻¹ W − W) in a run that never saturates
     assert abs(s["acc"][-1, 0, K.A.E_saturation]) > 1e-4
     calm = Simulator(veh, ctrl).run(2.0, H0=se3.make_pose(xi=[0.05, 0.0, 0.0]))
     assert not calm.series["sat_lo"].any()
-    assert abs(calm.series["acc"][-1, 0, K.A.E_saturation]) < 1e-12
+    # round-off: ε |W| |T| ≈ 2e-16 · 17 N · 0.05 m/s over 2 s ≈ 4e-16 J; observed 4.8e-17 J
+    assert abs(calm.series["acc"][-1, 0, K.A.E_saturation]) < 5e-16
     # Each noisy command excites a motor transient (τ_m = 18 ms); RK4's error on
-    # it is (h/τ_m)⁴-small but adds up: ~1e-5 J over 15 s at h = 1 ms, 2e-6 of
-    # H_cl(0).  That it is truncation error shows in its h⁴ scaling.
+    # it is (h/τ_m)⁴-small but adds up: observed 1.4e-8 J over 15 s at h = 1 ms,
+    # 1.6e-10 of max H_cl (the README's realistic runs: 1e-8 J, ~1e-9 relative);
+    # the bounds are 10x.  That it is truncation error shows in its h⁴ scaling
+    # (observed ratio 16.3).
     e1 = np.max(np.abs(s["balance"][:, 0]))
     e2 = np.max(np.abs(half.series["balance"][:, 0]))
-    assert e1 < 1e-4
-    assert e1 / e2 > 8.0  # 16 for a 4th-order method
+    assert e1 < 1.5e-7
+    assert res.summary()["energy_balance_relative"] < 2e-9
+    assert 12.0 < e1 / e2 < 22.0  # 2⁴ = 16 for a 4th-order method (3rd order gives 8)
     # saturation is visible: ΔW_c in the log equals achieved − desired wrench
     df = res.to_pandas()
     sat_rows = df[[f"sat_low_{k}" for k in range(1, 7)]].to_numpy().any(axis=1)
@@ -120,10 +139,12 @@ def test_almost_global_stability_from_random_states():
     assert res.ok
     H = res.series["H"][-1]
     ang = np.degrees(np.linalg.norm(se3.so3_log(H[:, :3, :3]), axis=-1))
-    assert np.max(np.linalg.norm(H[:, :3, 3], axis=-1)) < 1e-2
-    assert np.max(ang) < 0.5
-    # h = 2 ms and tumbling starts: 16x the 1 ms truncation error, still < 1e-5 J
-    assert np.max(np.abs(res.series["balance"])) < 1e-5
+    # deterministic convergence: the position is at the round-off floor (observed
+    # 1.5e-16 m), the slowest attitude mode still decays (observed 0.013 deg)
+    assert np.max(np.linalg.norm(H[:, :3, 3], axis=-1)) < 1.5e-15
+    assert np.max(ang) < 0.1
+    # h = 2 ms and tumbling starts: 16x the 1 ms truncation error; observed 8.5e-7 J
+    assert np.max(np.abs(res.series["balance"])) < 8e-6
 
 
 def test_the_three_other_equilibria_are_unstable():
@@ -141,22 +162,26 @@ def test_the_three_other_equilibria_are_unstable():
     H0 = np.concatenate([se3.make_pose(R_star), se3.make_pose(R_star @ nudge)])
     sim = Simulator(veh, ctrl, ideal=True, n=2 * n, timing=Timing(control_rate=10.0))
     res = sim.run(100.0, H0=H0)
-    # stays: round-off (1e-16) grows as e^{0.24 t}, still < 1e-12 rad at t = 20 s
+    # stays: round-off (1e-16 rad) grows as e^{0.24 t} to ~1e-14 rad = 7e-13 deg at
+    # t = 20 s; observed 1.0e-12 deg.  The position's round-off is ε g t²/2 ≈ 4e-14 m
+    # at most (observed 8e-31 m: the forces cancel exactly on this machine, which
+    # another CPU's fused multiply-adds need not repeat; the bound is round-off's).
     k20 = int(np.searchsorted(res.t, 20.0))
     H20 = res.series["H"][k20]
     ang20 = np.degrees(np.linalg.norm(se3.so3_log(H20[:n, :3, :3]), axis=-1))
-    np.testing.assert_allclose(ang20, 180.0, atol=1e-9)
-    np.testing.assert_allclose(H20[:n, :3, 3], 0.0, atol=1e-12)
+    np.testing.assert_allclose(ang20, 180.0, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(H20[:n, :3, 3], 0.0, atol=1e-13)
     H = res.series["H"][-1]
     ang = np.degrees(np.linalg.norm(se3.so3_log(H[:, :3, :3]), axis=-1))
-    assert np.all(ang[n:] < 1.0)  # leaves and converges to I
+    # leaves and converges to I: deterministic, observed at most 8.1e-4 deg at t = 100 s
+    assert np.all(ang[n:] < 5e-3)
 
 
 # -------------------------------------------------------- impedance (55)
 def test_small_motion_at_the_tip_follows_the_linearised_impedance():
     # Interaction mode (Ψ_CS = Ψ_E): I_E δT̈ + K^E_d δṪ + K_s δT = 0 (55) for a small
     # free motion.  Nonlinear terms are O(amplitude) ≈ 1e-5 relative, so the
-    # simulated and linear responses agree to 1e-3 relative.
+    # simulated and linear responses agree to 1e-5 relative (observed 1.7e-6).
     veh = Hexarotor.betax()
     K_t = np.array([[14.0, 3.0, -1.0], [3.0, 10.0, 2.0], [-1.0, 2.0, 12.0]])
     K_o = np.array([[0.9, 0.1, 0.0], [0.1, 0.7, 0.05], [0.0, 0.05, 0.5]])
@@ -181,7 +206,7 @@ def test_small_motion_at_the_tip_follows_the_linearised_impedance():
     z0 = np.concatenate([x0, v0])
     x_lin = np.stack([(scipy.linalg.expm(A * t) @ z0)[:n] for t in res.t])
     err = np.max(np.linalg.norm(x_sim - x_lin, axis=1)) / np.max(np.linalg.norm(x_lin, axis=1))
-    assert err < 1e-3
+    assert err < 1e-5
 
 
 # -------------------------------------------------------------- contact
@@ -214,11 +239,20 @@ def test_contact_is_passive(ideal):
     # ≥ 0 at every instant and its dissipation never decreases.
     res = pushing(ideal)
     acc = res.series["acc"][:, 0]
+    # a guard: the steady push is 4.8 N (the impact peaks at 53-63 N)
     assert res.series["contact"][:, 0, 0].max() > 3.0  # it really pushed
+    # ∫ F·v is integrated (RK4, h = 1 ms) and V_wall is not: they agree to the
+    # integration error, observed 9.5e-10 J (last assert), so the work may dip
+    # below 0 by that much; observed min 0
     assert np.min(acc[:, K.A.E_wall_work]) > -1e-9
-    assert np.min(np.diff(acc[:, K.A.E_contact])) > -1e-12
+    # the dissipated power c d ḋ² + friction ≥ 0 is computed as p_in − k d ḋ, so it
+    # may dip below 0 by round-off, ε |p_in| h per step ≪ 1e-15 J; observed min 0
+    assert np.min(np.diff(acc[:, K.A.E_contact])) > -1e-15
     np.testing.assert_allclose(
-        acc[:, K.A.E_wall_work], res.series["V_wall"][:, 0] + acc[:, K.A.E_contact], atol=1e-6
+        acc[:, K.A.E_wall_work],
+        res.series["V_wall"][:, 0] + acc[:, K.A.E_contact],
+        rtol=0,
+        atol=5e-9,
     )
 
 
@@ -230,11 +264,15 @@ def test_contact_stability_inequality_54():
     H_cl = s["H_cl"][:, 0]
     into_wall = s["acc"][:, 0, K.A.E_wall_work]
     lhs = H_cl - H_cl[0]
+    # the slack is E_damp, which grows from t = 0, so 1e-9 J of integration error
+    # suffices; observed max(lhs + into_wall) = 0 (at t = 0)
     assert np.all(lhs <= -into_wall + 1e-9)
-    np.testing.assert_allclose(lhs + into_wall, -s["acc"][:, 0, K.A.E_damp], atol=1e-8)
-    # the steady contact force is the spring's: K_t (x_d − x_wall) less the wall's give
+    # RKMK4 at h = 1 ms, the balance's truncation error: observed 3.0e-9 J
+    np.testing.assert_allclose(lhs + into_wall, -s["acc"][:, 0, K.A.E_damp], rtol=0, atol=1e-8)
+    # the steady contact force is the spring's: K_t (x_d − x_wall) less the wall's give,
+    # i.e. K_t in series with k = 1e4 N/m; observed 3.2e-5 off (the transient at 12 s)
     f = s["contact"][-1, 0, 0]
-    assert f == pytest.approx(12.0 * 0.4, rel=0.02)
+    assert f == pytest.approx(12.0 * 0.4 / (1 + 12.0 / 1e4), rel=3e-4)
 
 
 def test_energy_balance_with_contact_wind_and_noise():
@@ -252,9 +290,10 @@ def test_energy_balance_with_contact_wind_and_noise():
     ).run(10.0, H0=se3.make_pose(xi=[0.4, 0, 0]))
     s = res.series
     assert res.ok
-    assert abs(s["acc"][-1, 0, K.A.E_wind]) > 1e-3
-    assert np.max(np.abs(s["balance"][:, 0])) < 1e-6
-    assert np.max(np.abs(s["balance_phys"][:, 0])) < 1e-6
+    assert abs(s["acc"][-1, 0, K.A.E_wind]) > 5e-3  # a guard: the wind did work (0.022 J)
+    # RKMK4 at h = 1 ms, seeded noise (deterministic): observed 1.5e-9 J and 2.2e-9 J
+    assert np.max(np.abs(s["balance"][:, 0])) < 1.5e-8
+    assert np.max(np.abs(s["balance_phys"][:, 0])) < 2e-8
 
 
 # --------------------------------------------------- runs and their ends
@@ -324,7 +363,9 @@ def test_summary_recording_gives_the_full_logs_numbers():
     Re = np.swapaxes(s["HID"][..., :3, :3], -1, -2) @ s["H_CS"][..., :3, :3]
     e_att = np.degrees(np.linalg.norm(se3.so3_log(Re), axis=-1))
     sat = (s["sat_lo"] | s["sat_hi"])[:-1].sum(axis=0) * 0.01  # the last tick weighs 0
-    assert sat.max() > 0.05  # the allocation really clipped
+    assert sat.max() > 0.05  # a guard: the allocation really clipped (observed 0.09 s)
+    # The same numbers computed twice (in the loop, and by numpy from the log): they
+    # may differ by double round-off only, 1e-12 relative; observed bit-identical.
     for i in range(3):
         a, b = full.summary(i), summ.summary(i)
         assert a.keys() == b.keys()
@@ -332,13 +373,14 @@ def test_summary_recording_gives_the_full_logs_numbers():
             if key == "reason":
                 assert a[key] == b[key]
             else:
-                np.testing.assert_allclose(b[key], a[key], rtol=1e-9, atol=1e-12, err_msg=key)
+                np.testing.assert_allclose(b[key], a[key], rtol=1e-12, atol=1e-15, err_msg=key)
         np.testing.assert_allclose(a["max_position_error_m"], e_pos[:, i].max(), rtol=1e-12)
-        np.testing.assert_allclose(a["final_attitude_error_deg"], e_att[-1, i], atol=1e-9)
-        np.testing.assert_allclose(a["max_force_normal_N"], s["contact"][:, i, 0].max())
-        np.testing.assert_allclose(a["time_saturated_s"], sat[i], atol=1e-9)
+        np.testing.assert_allclose(a["final_attitude_error_deg"], e_att[-1, i], rtol=1e-12)
+        np.testing.assert_allclose(a["max_force_normal_N"], s["contact"][:, i, 0].max(), rtol=1e-12)
+        # 0.01 s summed per tick against count × 0.01 s: n ε t ≈ 1e-13 s at most
+        np.testing.assert_allclose(a["time_saturated_s"], sat[i], rtol=0, atol=1e-12)
         np.testing.assert_allclose(
-            a["energy_balance_residual_J"], np.abs(s["balance"][:, i]).max(), rtol=1e-6, atol=1e-12
+            a["energy_balance_residual_J"], np.abs(s["balance"][:, i]).max(), rtol=1e-12, atol=0
         )
 
 
@@ -430,12 +472,13 @@ def test_a_diverging_vehicle_stops_alone():
     np.testing.assert_array_equal(sparse.series["H"][-1], res.series["H"][-1])
     assert sparse.t[-1] == res.t[-1]
     assert res.fail_time[0] < 60.0 and np.isnan(res.fail_time[1])
-    assert res.t[-1] == pytest.approx(60.0)
+    assert res.t[-1] == pytest.approx(60.0, rel=1e-12)  # the clock is k × 10 ms: round-off
     # the first vehicle's log ends where it stopped: later rows repeat its last one
     H = res.series["H"][:, 0]
     k = int(np.argmax(np.all(H == H[-1], axis=(1, 2))))
     assert 10 < k < len(H) - 10
-    assert res.summary(1)["final_position_error_m"] < 1e-3
+    # converged to the round-off floor (observed 1.2e-15 m at t = 60 s)
+    assert res.summary(1)["final_position_error_m"] < 1e-14
     assert "diverged" in res.reason(0) and "finished" in res.reason(1)
 
 
@@ -447,18 +490,26 @@ def test_wall_sensor_reads_the_contact_wrench():
     df = res.to_pandas()
     hold = df["force_normal"] > 1.0
     assert hold.sum() > 100
-    np.testing.assert_allclose(df["force_measured"][hold], df["force_normal"][hold], atol=1e-9)
-    np.testing.assert_allclose(df["sensor_fx"][hold], df["force_normal"][hold], atol=1e-9)
+    # the same force by two routes: double round-off, 2 ulp of the 63 N peak;
+    # observed 1.8e-15 N (and 4.4e-16 N m for the moment, whose bound is ε |r| |F|
+    # ≈ 7e-15 N m as numpy recomputes the lever arm)
+    np.testing.assert_allclose(
+        df["force_measured"][hold], df["force_normal"][hold], rtol=0, atol=1.5e-14
+    )
+    np.testing.assert_allclose(
+        df["sensor_fx"][hold], df["force_normal"][hold], rtol=0, atol=1.5e-14
+    )
     veh = Hexarotor.betax()
     H = res.series["H"][:, 0]
     p_tip = H[:, :3, 3] + H[:, :3, :3] @ veh.H_B_E[:3, 3]
     f = df[["sensor_fx", "sensor_fy", "sensor_fz"]].to_numpy()
     tau = np.cross(p_tip - np.array([1.0, 0.0, 0.0]), f)
     np.testing.assert_allclose(
-        df[["sensor_tx", "sensor_ty", "sensor_tz"]].to_numpy(), tau, atol=1e-9
+        df[["sensor_tx", "sensor_ty", "sensor_tz"]].to_numpy(), tau, rtol=0, atol=1e-14
     )
-    # friction shows as a tangential force (the desired tip is offset sideways)
-    assert np.abs(df["sensor_fy"][hold]).max() > 1e-3
+    # friction shows as a tangential force (the desired tip is offset sideways);
+    # a guard: observed 4.0 N
+    assert np.abs(df["sensor_fy"][hold]).max() > 0.5
 
 
 def test_a_full_log_too_large_for_the_machine_is_refused_with_the_fix():

@@ -1,4 +1,11 @@
-"""The port-Hamiltonian rigid body (14)–(16) and its RKMK4 integrator."""
+"""The port-Hamiltonian rigid body (14)–(16) and its RKMK4 integrator.
+
+Tolerances, each next to its assertion with the value observed: double round-off of
+a short computation on O(1–10) numbers (a few ulp, bounds 5–10× observed); the
+round-off random walk of a long integration (≈ √N eps after N steps, bounds ≈ 10×
+observed, as the rounding differs between CPUs); RKMK4's convergence order (the
+log-log slope of the error, within 10× its observed distance from 4).
+"""
 
 import numpy as np
 import pytest
@@ -45,10 +52,13 @@ def test_momentum_rhs_matches_euler_equations():
     w, v = T[:3], T[3:]
     J = veh.J
     m = veh.mass
-    np.testing.assert_allclose(dP[:3], np.cross(J @ w, w) + np.cross(m * v, v) + W[:3], atol=1e-12)
+    # Round-off of a few products of O(1) numbers (and m g ≈ 15 N, ulp 1.8e-15):
+    # observed bit-equal, 1.8e-15 and 5.6e-17 (T = J⁻¹ P_ω, P_v / m of O(1) entries).
+    Euler = np.cross(J @ w, w) + np.cross(m * v, v) + W[:3]
+    np.testing.assert_allclose(dP[:3], Euler, rtol=0, atol=5e-15)
     g_body = H[:3, :3].T @ np.array([0.0, 0.0, 9.81])
-    np.testing.assert_allclose(dP[3:], np.cross(m * v, w) + W[3:] - m * g_body, atol=1e-12)
-    np.testing.assert_allclose(twist_from_momentum(veh.inertia, P), T, atol=1e-12)
+    np.testing.assert_allclose(dP[3:], np.cross(m * v, w) + W[3:] - m * g_body, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(twist_from_momentum(veh.inertia, P), T, rtol=0, atol=5e-16)
 
 
 def test_power_balance_of_the_port():
@@ -63,7 +73,8 @@ def test_power_balance_of_the_port():
         dP = momentum_rhs(veh.inertia, H, P, W, g=9.81)
         # d/dt of ½ Pᵀ I⁻¹ P = Tᵀ Ṗ, and d/dt m g z = m g (R v)_z
         dH = T @ dP + veh.mass * 9.81 * (H[:3, :3] @ T[3:])[2]
-        assert abs(dH - W @ T) < 1e-12 * (1 + abs(W @ T))
+        # two 6-term dot products of O(1–15) numbers: observed 1.3e-15 of 1 + |Wᵀ T|
+        assert abs(dH - W @ T) < 1e-14 * (1 + abs(W @ T))
 
 
 def test_hamiltonian_is_kinetic_plus_gravity():
@@ -71,10 +82,13 @@ def test_hamiltonian_is_kinetic_plus_gravity():
     H = se3.make_pose(xi=[0.0, 0.0, 2.0])
     P = veh.inertia @ T_SPIN
     e = hamiltonian(veh.inertia, H, P, g=9.81)
+    # a quadratic form of six terms and m g z: a few ulp (observed bit-equal for H,
+    # 1.4e-16 relative for the kinetic energy), bounds ≈ 5–10 eps relative (abs=0:
+    # approx's default absolute 1e-12 would otherwise be the looser bound)
     assert e == pytest.approx(
-        0.5 * T_SPIN @ veh.inertia @ T_SPIN + veh.mass * 9.81 * 2.0, rel=1e-14
+        0.5 * T_SPIN @ veh.inertia @ T_SPIN + veh.mass * 9.81 * 2.0, rel=2e-15, abs=0
     )
-    assert kinetic_energy(veh.inertia, P) == pytest.approx(0.5 * T_SPIN @ P, rel=1e-14)
+    assert kinetic_energy(veh.inertia, P) == pytest.approx(0.5 * T_SPIN @ P, rel=1e-15, abs=0)
 
 
 def _state_error(ra, rb):
@@ -85,26 +99,31 @@ def _state_error(ra, rb):
 
 def test_rkmk4_is_fourth_order():
     # Torque-free tumbling of an asymmetric body for 1 s: the error against a
-    # fine reference must fall as h⁴ (log-log slope 4 ± 0.3, the issue's bound).
+    # fine reference must fall as h⁴.  The issue asked for a log-log slope of 4 ± 0.3;
+    # observed 3.9992 (errors 9.0e-7, 5.7e-8, 3.5e-9; the reference is good to 5e-14),
+    # so the window is 4 ± 0.008, 10× the observed distance from 4 (the O(h⁵) terms).
     ref, _ = run_free(T_SPIN, dt=2.5e-4, duration=1.0, control_rate=10.0)
     hs = [0.02, 0.01, 0.005]
     errs = [
         _state_error(run_free(T_SPIN, dt=h, duration=1.0, control_rate=10.0)[0], ref) for h in hs
     ]
     slope = np.polyfit(np.log(hs), np.log(errs), 1)[0]
-    assert 3.7 <= slope <= 4.3, (slope, errs)
+    assert abs(slope - 4.0) <= 0.008, (slope, errs)
 
 
 def test_torque_free_energy_and_angular_momentum_conserved():
     # 10 s at h = 1 ms, tumbling at 2 rad/s (115 °/s, an aggressive manoeuvre for a
     # hexarotor) about all three axes of an asymmetric body.  RK4 conserves neither
     # quantity exactly: its truncation error per step is ~(|ω| h)⁵ ≈ 3e-14, about
-    # 3e-11 after 1e4 steps, inside the issue's 1e-10 (the drift grows as |ω|⁵:
-    # at 3.9 rad/s the momentum drift reaches 1.7e-10).
+    # 3e-11 after 1e4 steps, inside the issue's 1e-10 (a spec; the drift grows as
+    # |ω|⁵: at 3.9 rad/s the momentum drift reaches 1.7e-10).  Observed: angular
+    # momentum 1.1e-11 (bound: the issue's 1e-10, 9×); kinetic energy 2.6e-14, the
+    # round-off random walk √(1e4) eps ≈ 2e-14 (the truncation does not show in it),
+    # bound 2e-13; orthogonality 1.9e-14, bound 1e-13.
     T0 = np.array([0.8, -1.0, 1.5, 0.3, -0.2, 0.1])
     res, veh = run_free(T0, dt=1e-3, duration=10.0, control_rate=10.0)
     e = res.series["E_kin"][:, 0]
-    assert np.max(np.abs(e - e[0])) / e[0] < 1e-10
+    assert np.max(np.abs(e - e[0])) / e[0] < 2e-13
     # inertial angular momentum about the origin: R P_ω + ξ × R P_v
     H = res.series["H"][:, 0]
     P = res.series["P"][:, 0]
@@ -117,14 +136,16 @@ def test_torque_free_energy_and_angular_momentum_conserved():
 
 def test_free_fall_is_exact():
     # With gravity and no thrust the CoM falls as ξ_z = −½ g t² (RK4 is exact for
-    # polynomials of degree ≤ 4), whatever the body does.
+    # polynomials of degree ≤ 4), whatever the body does: what is left is round-off
+    # over 1000 steps of |ξ| ≲ 5 m, observed 7.6e-12 m (bound 5e-11 m), and in the
+    # physical energy balance 5.1e-11 J (bound 5e-10 J).
     res, _ = run_free(T_SPIN, dt=1e-3, duration=1.0, control_rate=10.0, g=9.81)
     t = res.t
     H = res.series["H"][:, 0]
     vz0 = (H[0, :3, :3] @ T_SPIN[3:])[2]
-    np.testing.assert_allclose(H[:, 2, 3], vz0 * t - 0.5 * 9.81 * t**2, atol=1e-10)
+    np.testing.assert_allclose(H[:, 2, 3], vz0 * t - 0.5 * 9.81 * t**2, rtol=0, atol=5e-11)
     bal = res.series["balance_phys"][:, 0]
-    assert np.max(np.abs(bal)) < 1e-9
+    assert np.max(np.abs(bal)) < 5e-10
 
 
 def _orthogonality_after(steps):
@@ -134,12 +155,14 @@ def _orthogonality_after(steps):
 
 
 def test_pose_stays_on_se3_short():
-    # The pose is always H₀ exp(u): ‖RᵀR − I‖ grows only by round-off (~1e-16/step).
-    assert _orthogonality_after(20_000) < 1e-12
+    # The pose is always H₀ exp(u): ‖RᵀR − I‖ grows only by round-off, a random walk of
+    # ~eps per step: √(2e4) eps ≈ 3e-14 after 20 000 steps; observed 2.2e-14.
+    assert _orthogonality_after(20_000) < 2e-13
 
 
 @pytest.mark.slow
 def test_pose_stays_on_se3_million_steps():
+    # √(1e6) eps ≈ 2.2e-13 after 1e6 steps; observed 2.6e-13, bound 3.9× that.
     assert _orthogonality_after(1_000_000) < 1e-12
 
 

@@ -4,6 +4,13 @@ The full scenarios (160 s and 220 s, about a second each with the compiled
 loop) run in CI, next to shortened timelines with the same vehicle, gains,
 wall, wind and sensing, and the tilted hover over the twelve seeds the README
 quotes.
+
+Tolerances, by class: energy balances close to RKMK4 truncation error at
+h = 1 ms, bounded at 10x the observed (and README-quoted) residual; the runs
+are seeded, so forces, roll, drift and rotor-off times are deterministic and
+their bounds sit a few times above the observed deviation from the README's
+numbers (or the static analysis of `phuav limits`); "stays stable" limits
+(attitude, contact, force overshoot) are specifications, not accuracies.
 """
 
 import warnings
@@ -43,17 +50,21 @@ def check_wall_push(res, df, t_hold):
     assert res.ok
     hold = df["t"] >= t_hold
     f = df["force_normal"][hold]
-    # the force plateaus near the vehicle's limit: within 10 % of the static
-    # limit (the vehicle may tilt a little and gain some), and steady (±0.3 N)
-    assert abs(f.mean() - static_limit) < 0.1 * static_limit
+    # the force plateaus near the vehicle's limit: the vehicle tilts a little in
+    # contact and gains 5 % over the level-hover static limit (README: 10.11 N,
+    # "exceeds ... by 5 %"; seeded, observed +5.09 % full, +5.13 % short)
+    assert abs(f.mean() / static_limit - 1.05) < 0.01
+    # and steady (a spec: ±0.3 N; observed 0.30 N and 0.28 N peak to peak)
     assert f.max() - f.min() < 0.6
+    # a spec, no large overshoot: observed peak 6.6 % above the static limit
     assert df["force_normal"].max() < 1.15 * static_limit
     # in contact throughout the hold, and saturated: one rotor of the pair that
-    # `limits` predicts (2 and 5) sits at its lower limit
+    # `limits` predicts (2 and 5) sits at its lower limit (a spec; observed min 9.96 N)
     assert f.min() > 5.0
     low = [k for k in range(1, 7) if df[f"sat_low_{k}"][hold].mean() > 0.9]
     assert low and set(low) <= {2, 5}
-    # stays stable while saturated: attitude within 15° of level
+    # stays stable while saturated: attitude within 15° of level (a spec;
+    # observed 9.0° full, 10.7° short)
     assert np.abs(df[["roll", "pitch", "yaw"]][hold]).max().max() < 15.0
     # and the energy books balance through it all: the residual is integration
     # error, 3e-9 J (short) and 1.18e-8 J (full, the README's number); 10x each
@@ -74,11 +85,13 @@ def test_wall_push_full():
 def check_tilted_hover(res, df, t25, t_end, min_off):
     assert res.ok
     at25 = (df["t"] >= t25 + 15.0) & (df["t"] <= t_end)
-    # it holds the tilt: roll within 2° of 25°
-    assert abs(df["roll"][at25].median() - 25.0) < 2.0
+    # it holds the tilt: seeded, observed median within 0.02° of 25° (both runs)
+    assert abs(df["roll"][at25].median() - 25.0) < 0.2
     dt = float(df["t"].iloc[1] - df["t"].iloc[0])
     off4 = float((df["pwm_4"][at25] <= 0.0).sum() * dt)
-    assert off4 > min_off  # rotor 4 commanded to zero: it hovers on five rotors or fewer
+    # rotor 4 commanded to zero: it hovers on five rotors or fewer (seeded: observed
+    # 25.8 s full, the README's number, and 8.3 s short)
+    assert off4 > min_off
     drift = np.hypot(df["x_cs"] - df["x_d"], df["y_cs"] - df["y_d"])
     full = df["t"].iloc[-1] > 100.0
     # drifts in the wind but is not lost: 0.041 m (short), 0.386 m (full: the
@@ -96,12 +109,12 @@ def test_tilted_hover_short():
         {"t": 30.0, "position": [0.0, 0.0, 1.5], "rpy_deg": [25.0, 0.0, 0.0]},
     ]
     res, df = run("tilted-hover", **{"reference.keyframes": kf, "duration": 90.0})
-    check_tilted_hover(res, df, 30.0, 90.0, min_off=5.0)
+    check_tilted_hover(res, df, 30.0, 90.0, min_off=7.0)
 
 
 def test_tilted_hover_full():
     res, df = run("tilted-hover")
-    check_tilted_hover(res, df, 130.0, 220.0, min_off=10.0)
+    check_tilted_hover(res, df, 130.0, 220.0, min_off=23.0)
     after = df[df["t"] >= 130.0]
     off = after["pwm_4"].to_numpy() <= 0.0
     # rotor 4 goes to zero and later comes back on (wind drift)
@@ -113,9 +126,12 @@ def test_free_flight_reaches_rest():
     res, df = run("free-flight")
     s = res.summary()
     assert res.ok
-    assert s["final_position_error_m"] < 1e-3
+    # no sensing noise here: still converging at 30 s, observed 5.9e-6 m
+    assert s["final_position_error_m"] < 5e-5
     assert np.isfinite(s["settling_time_s"])
-    # with realistic actuation H_cl may rise only through the actuation mismatch
+    # with realistic actuation H_cl may rise only through the actuation mismatch;
+    # 1e-9 J allows the balance's integration error (README: 3.4e-10 J); observed
+    # max(rise − dmis) = −3.8e-9 J, the damping's slack
     rise = np.diff(df["energy"].to_numpy())
     dmis = np.diff(df["E_mismatch"].to_numpy())
     assert np.all(rise <= dmis + 1e-9)
@@ -123,8 +139,10 @@ def test_free_flight_reaches_rest():
 
 def test_free_flight_ideal_never_gains_energy():
     res, df = run("free-flight", ideal=True)
+    # never rises, to integration error; observed max ΔH_cl = −3.2e-9 J: it always falls
     assert np.max(np.diff(df["energy"])) < 1e-9
-    assert np.abs(df["balance"]).max() < 1e-8
+    # RKMK4 at h = 1 ms; README and observed: 1.2e-10 J
+    assert np.abs(df["balance"]).max() < 1.2e-9
 
 
 def test_simulated_roll_limit_matches_the_static_analysis():
@@ -153,12 +171,15 @@ def test_simulated_roll_limit_matches_the_static_analysis():
     assert first > 0
     roll_sim = df["roll"].iloc[first]
     roll_static = np.degrees(limits.max_hover_roll(Hexarotor.betax()).value)
-    assert roll_sim == pytest.approx(roll_static, abs=0.3)
+    # quasi-static: one tick of the 0.1 °/s ramp is 0.001°, and the tracking lag
+    # is small; observed 0.0017° off
+    assert roll_sim == pytest.approx(roll_static, abs=0.015)
 
 
 def test_simulated_push_limit_matches_the_static_analysis():
     # The force at which rotors 2/5 first reach idle in a slow, noise-free push is
-    # the static push limit (3 % for the vehicle's small tilt in contact).
+    # the static push limit, but for the vehicle's small tilt in contact: observed
+    # 0.042 % off (the 5 % gain of the saturated plateau comes later).
     kf = [
         {"t": 0.0, "position": [0.99, 0.0, 1.5]},
         {"t": 2.0, "position": [1.0, 0.0, 1.5]},
@@ -179,7 +200,7 @@ def test_simulated_push_limit_matches_the_static_analysis():
     first = int(np.argmax(sat.to_numpy()))
     assert first > 0
     f_static = limits.max_push_force(Hexarotor.betax()).value
-    assert df["force_normal"].iloc[first] == pytest.approx(f_static, rel=0.03)
+    assert df["force_normal"].iloc[first] == pytest.approx(f_static, rel=3e-3)
 
 
 def test_tilted_hover_over_seeds_as_the_readme_says():
@@ -193,5 +214,7 @@ def test_tilted_hover_over_seeds_as_the_readme_says():
         off.append(float((df["pwm_4"][at25] <= 0.0).sum() * 0.01))
         d = np.hypot(df["x_cs"] - df["x_d"], df["y_cs"] - df["y_d"])
         drift.append(float(d[at25].max()))
-    assert 8.0 < min(off) < 11.0 and 24.0 < max(off) < 28.0, off
-    assert 0.02 < min(drift) < 0.05 and 0.35 < max(drift) < 0.45, drift
+    # seeded, so deterministic: the README's numbers to their last digit (within half
+    # a unit of it); observed 9.41-25.85 s and 2.58-38.57 cm
+    assert abs(min(off) - 9) <= 0.5 and abs(max(off) - 26) <= 0.5, off
+    assert abs(100 * min(drift) - 3) <= 0.5 and abs(100 * max(drift) - 39) <= 0.5, drift

@@ -1,7 +1,15 @@
 """Figures that read like the paper's ([5/6], items 2, 5, 7 and 8): every trace the
 legend names is visible, limits and phases marked, titles that say ideal or
 realistic, the animation's wall, contact and video, the paper-versus-simulation
-table, and the sweep's labels with units."""
+table, and the sweep's labels with units.
+
+Tolerances: pixel counts and image fractions are thresholds between what a correct
+figure shows (observed, noted at each) and what the failure shows (0: a hidden
+trace, a missing wall or contact), set a factor 1.5–2.5 below the observed value so
+another matplotlib's antialiasing does not trip them; the limits drawn are the
+README's numbers to the digits it prints (9.62 N, 25.92°); times read from the
+scenario are exact.
+"""
 
 from __future__ import annotations
 
@@ -56,8 +64,10 @@ def test_coinciding_rotor_traces_stay_visible():
     ax.get_legend().remove()  # count the traces, not the legend's samples
     img = _render(fig)
     counts = [_pixels_of(img, plotting._ROTOR_COLORS[k]) for k in range(6)]
-    # a marker of 5 pt at 110 dpi is ~60 pixels of its edge: 14 of them per rotor
-    assert min(counts) > 200, counts
+    # 14 markers of 5 pt per rotor: observed 255–385 pixels for each of rotors 1–5
+    # (2136 for rotor 6, drawn last); without the markers rotors 1–5 have 0.  The
+    # threshold is 2.5× below the smallest count
+    assert min(counts) > 100, counts
     # and the legend has an entry per rotor with its own marker
     fig2 = Figure()
     ax2 = fig2.subplots()
@@ -72,12 +82,15 @@ def test_fig5_marks_the_static_limit_the_first_idle_rotor_and_the_ramp(wall_push
     a1 = fig.axes[0]
     labels = {line.get_label(): line for line in a1.get_lines()}
     limit = next(v for k, v in labels.items() if k.startswith("static limit"))
-    # 9.62 N: the level-hover push limit derived in docs/limits.md (test_limits)
+    # 9.62 N: the level-hover push limit derived in docs/limits.md (test_limits), to
+    # half the last digit the README prints; observed 9.6218
     assert limit.get_ydata()[0] == pytest.approx(9.62, abs=0.005)
     assert "rotors 2, 5 at idle" in limit.get_label()
     ramp = next(v for k, v in labels.items() if k.startswith("set-point ramp ends"))
     assert ramp.get_xdata()[0] == 115.0  # wall-push.toml's last keyframe
     first = next(v for k, v in labels.items() if k.startswith("first rotor at idle"))
+    # a window, not an accuracy: the ramp's last 15 s (the static demand K_t d reaches
+    # the 9.62 N limit at t ≈ 110 s; observed 106.6 s)
     assert 100.0 < first.get_xdata()[0] < 115.0
     assert "(realistic)" in fig.get_suptitle()
     # the sensor is drawn wider than the true force and under it: both visible
@@ -92,12 +105,13 @@ def test_fig7_marks_the_roll_steps_and_the_roll_limit():
     roll = fig.axes[2]
     labels = {line.get_label(): line for line in roll.get_lines()}
     limit = next(v for k, v in labels.items() if k.startswith("static limit"))
-    assert limit.get_ydata()[0] == pytest.approx(25.9, abs=0.05)  # README, phuav limits
+    # phuav limits (README): +25.92 deg, to half its last digit; observed 25.9167
+    assert limit.get_ydata()[0] == pytest.approx(25.92, abs=0.005)
     steps = sorted(
         line.get_xdata()[0] for line in roll.get_lines() if line.get_linestyle() == "--"
         and len(set(line.get_xdata())) == 1
     )  # fmt: skip
-    assert steps == pytest.approx([50.0, 130.0], abs=0.011)  # tilted-hover.toml
+    assert steps == [50.0, 130.0]  # tilted-hover.toml's keyframe times, drawn exactly
 
 
 def test_titles_say_ideal_or_realistic(tmp_path):
@@ -141,10 +155,12 @@ def test_the_animation_draws_the_wall_the_contact_and_writes_an_mp4(wall_push, t
         nowall = np.asarray(im.convert("RGB")) / 255.0
     # the wall, a translucent grey square across the view: a large region of
     # frame 0 that is darker with the scenario than without it (legend aside)
+    # (observed: 12.4 % of the view right of the legend, threshold 8 %; no wall: 0)
     darker = (nowall - first).mean(axis=-1) > 0.02
     assert darker[:, 120:].sum() > 0.08 * darker[:, 120:].size  # right of the legend
     legend_only = _pixels_of(first, CONTACT_COLOR, 0.08)  # no contact at t = 0: the legend
     assert _pixels_of(nowall, CONTACT_COLOR, 0.08) == 0  # no wall: no contact entry at all
+    # the contact point and force: observed 78 pixels more than the legend's 152
     assert _pixels_of(last, CONTACT_COLOR, 0.08) > legend_only + 30
     mp4 = paths[1].read_bytes()
     assert mp4[4:8] == b"ftyp" and len(mp4) > 1000
@@ -168,7 +184,7 @@ def test_idle_time_counts_total_and_longest_stretch():
     all, the longest stretch 1.5 s (counted by hand)."""
     pwm = [5, 5, 0, 0, 0, 3, 0, 0, 4, 4]
     df = pd.DataFrame({"t": np.arange(10) * 0.5, "pwm_4": pwm})
-    assert paper._idle_time(df, 4) == pytest.approx((2.5, 1.5))
+    assert paper._idle_time(df, 4) == (2.5, 1.5)  # sums of 0.5 s: exact
 
 
 def test_the_paper_table_is_printed_kept_and_reported(tmp_path):

@@ -1,5 +1,10 @@
 """A newcomer's first runs ([5/6], items 3, 4, 6, 7): where a run goes, what it
-says once, what its summary means, and where it came from."""
+says once, what its summary means, and where it came from.
+
+Tolerances: the settling time is the README's "about 17 s" for a noise-free,
+deterministic run (observed 17.35 s), within a window of ±0.7 s; the
+warm wall-clock bound is a specification (the compile is not in it), not an
+accuracy; counts and sizes only check that something was written."""
 
 from __future__ import annotations
 
@@ -46,7 +51,9 @@ def test_settling_counts_from_the_last_set_point_move(tmp_path):
     assert math.isnan(s["settling_time_s"]) and s["settling_from_s"] == 115.0
     r = cli("run", "free-flight", "--no-plots", "--out", "f", cwd=tmp_path)
     s = json.loads((tmp_path / "f" / "metadata.json").read_text())["summary"]
-    assert s["settling_from_s"] == 0.0 and 0.0 < s["settling_time_s"] < 30.0
+    # counted from t = 0: README "settle in about 17 s"; observed 17.35 s (free flight
+    # has no noise: deterministic)
+    assert s["settling_from_s"] == 0.0 and 16.5 < s["settling_time_s"] < 18.0
     assert "after the last set-point move" not in r.stdout
 
 
@@ -105,7 +112,9 @@ def test_first_use_says_it_compiles_and_keeps_it_out_of_the_run_time(tmp_path):
     assert "phuav: compiling phuav's kernels, once per install" in r.stderr
     assert "not counted in the run's wall-clock" in r.stderr
     wall = float(r.stdout.split("wall-clock")[1].split("│")[1].split()[0])
-    assert wall < 5.0  # the compile (tens of seconds) is not in it
+    # a spec, not an accuracy: the compile (~25 s, README) is not in it; the warm
+    # 0.1 s run takes well under a second (observed "0.0"), 5 s allows a loaded VM
+    assert wall < 5.0
     d = subprocess.run([*PHUAV, "doctor"], capture_output=True, text=True, env=env, timeout=300)
     assert d.returncode == 0, d.stderr
     for line in ("numba cache: " + str(tmp_path / "cache"), "warm", "numba threads:", "Chromium"):

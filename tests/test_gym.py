@@ -5,6 +5,13 @@ scipy's rotations for the observation's attitude error, the documented reward
 formula written again in numpy, the spring law f = nᵀ K_t n · depth for the
 wall task, and the compiled EB-PBC run (the "residual" zero action) against
 the same law sent as "wrench" actions from Python.
+
+Tolerances, by class: observations are float32 casts of the expected float64
+numbers (two float32 ulps); rewards and the wrench scale are recomputed in
+float64, to double round-off; the float32 law against the compiled one and
+the task outcomes (force against f*, returns) are seeded, deterministic runs
+bounded a few times above the observed deviation (or the README's returns);
+box limits (start box, max_error_m) are specifications, not accuracies.
 """
 
 import subprocess
@@ -79,7 +86,9 @@ def test_the_observation_is_what_the_controller_sees(env_id):
         lo, hi = task.target_force
         assert lo <= obs[-1] <= hi
         expect = np.append(expect, obs[-1])
-    np.testing.assert_allclose(obs, expect.astype(np.float32), rtol=1e-6, atol=1e-6)
+    # float32 casts of the same float64 numbers: ≤ 2 float32 ulps (2.4e-7 relative);
+    # observed identical
+    np.testing.assert_allclose(obs, expect.astype(np.float32), rtol=2.4e-7, atol=1e-12)
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -102,7 +111,8 @@ def test_the_reward_is_the_documented_formula(env_id):
             f_t = env._b.target[0]
             q = (3 - np.tanh(abs(s.contact_force[0] - f_t) / 2) - np.tanh(np.linalg.norm(et) / 0.1)
                  - np.tanh(th / 0.5))  # fmt: skip
-        np.testing.assert_allclose(r, env.dt * (q - 0.5 * sat), rtol=1e-9, atol=1e-12)
+        # float64 both ways (scipy's rotation vector): round-off, observed 1.2e-15 relative
+        np.testing.assert_allclose(r, env.dt * (q - 0.5 * sat), rtol=1e-14, atol=1e-17)
         assert not term and not trunc
 
 
@@ -118,7 +128,8 @@ def test_the_law_as_wrench_actions_is_the_compiled_law():
         env.close()
     (r_res, n_res, *_), (r_w, n_w, *_) = out["residual"], out["wrench"]
     assert n_res == n_w == 500  # the whole 5 s episode, truncated
-    np.testing.assert_allclose(r_w, r_res, rtol=1e-4)
+    # the law on float32 observations: deterministic, observed 2.1e-9 relative
+    np.testing.assert_allclose(r_w, r_res, rtol=2e-8)
 
 
 def test_hand_tuned_beats_random_and_pushes_with_the_target_force():
@@ -129,16 +140,19 @@ def test_hand_tuned_beats_random_and_pushes_with_the_target_force():
         r_hand, n, term, info = _episode(env, policy, seed)
         assert n == 800 and not term
         f_target = env.unwrapped._b.target[0]
-        # the spring asks f* of the wall: the force settles there (friction, tilt)
+        # the spring asks f* of the wall: the force settles there (friction, tilt);
+        # seeded, observed 1.7 % and 0.9 % off
         assert abs(info["contact_force"] - f_target) < 0.05 * f_target
         r_rand, *_ = _episode(env, lambda o: env.action_space.sample(), seed)
+        # README: 20.93 against 10.03; observed margins 11.3 and 9.8 (seeded)
         assert r_hand > r_rand + 5.0
     env.close()
     env = gym.make("phuav/Hover-v0", action="wrench")
     env.action_space.seed(1)
     r_rand, n, term, _ = _episode(env, lambda o: env.action_space.sample(), 0)
-    assert term and n < 500  # random wrenches lose the vehicle
+    assert term and n < 500  # random wrenches lose the vehicle (observed at step 73)
     r_hand, n, term, _ = _episode(env, hand_tuned_policy(env), 0)
+    # README: 6.84 ± 0.46 against −0.15 ± 0.12 (of at most 10); observed 6.90 and −0.18
     assert not term and r_hand > 5.0 > r_rand
 
 
@@ -166,7 +180,8 @@ def test_vector_env_autoresets_on_the_next_step():
     np.testing.assert_array_equal(n1, n2)
     assert (r1 == 0).all() and not t1.any() and not u1.any()
     assert (e1.unwrapped.session.ticks == 0).all()
-    assert np.all(np.abs(n1[:, 0:3]) <= 0.5 + 1e-6)  # a fresh start in the box
+    # a fresh start in the box (a spec: ±0.5 m, float32 apart); observed at most 0.47 m
+    assert np.all(np.abs(n1[:, 0:3]) <= 0.5 + 1e-6)
     # and the episodes go on from there: the next action counts again
     m1, *_ = e1.step(full)
     m2, *_ = e2.step(-full)
@@ -210,8 +225,8 @@ def test_a_falling_vehicle_terminates_and_comes_back():
         steps += 1
         if term.all():
             break
-    assert term.all() and not trunc.any() and steps < 150
-    assert np.all(np.linalg.norm(obs[:, :3], axis=1) > 2.0)  # beyond max_error_m
+    assert term.all() and not trunc.any() and steps < 150  # observed 132 (deterministic)
+    assert np.all(np.linalg.norm(obs[:, :3], axis=1) > 2.0)  # beyond max_error_m (a spec)
     obs, r, term, trunc, _ = envs.step(zero)
     assert (r == 0).all() and (envs.unwrapped.session.ticks == 0).all()
     envs.close()
@@ -251,7 +266,9 @@ def test_wrench_scale_is_the_rotors_reach_along_each_axis():
             box = list(zip(v.thrust_min, v.thrust_max))
             res = linprog(-sign * v.allocation_matrix[j], bounds=box)
             best = max(best, abs(res.fun))
-        np.testing.assert_allclose(scale[j], best, rtol=1e-9)
+        # both optima sit at a vertex of the box: a 6-term dot product's round-off,
+        # ≤ 6 ulp (1.2e-15 relative); observed 1.4e-16
+        np.testing.assert_allclose(scale[j], best, rtol=2e-15)
 
 
 def test_bad_arguments_are_one_clear_line():

@@ -4,6 +4,13 @@ Expected values come from outside the code under test: the split PD law
 written out in numpy from its docstring, a reference's twist by finite
 differences of its poses, the sensed wrench from the logged contact force and
 lever arm, the energy a stiffness step injects from the logged error.
+
+Tolerances, each next to its assertion with the value observed: double round-off of
+the same law in numpy and in numba (a few ulp, bounds ≈ 10× observed); the
+closed-loop energy residual of RK4 at 1 ms (integration error, bounds ≈ 10×
+observed); finite differences of the reference with step h (forward: truncation
+h/2 |Ṫ|; central: round-off eps |T| / h); a regulation's final error (convergence,
+10× observed).
 """
 
 from __future__ import annotations
@@ -68,7 +75,7 @@ def test_packed_rows_have_the_sizes_their_layouts_declare(betax):
     assert alm.shape == (6, ALLOCATION.size)
     assert ebpbc(betax).params.shape == (EP.size,)
     # the rows hold what the declaration names: J⁻¹ where "Jinv" says
-    np.testing.assert_allclose(
+    np.testing.assert_allclose(  # a copy of the same inverse: bit-equal observed
         veh[0, K.VEHICLE.slice("Jinv")].reshape(3, 3), np.linalg.inv(betax.J), rtol=1e-15
     )
 
@@ -166,7 +173,10 @@ def test_splitpd_compiled_core_matches_its_formula():
         H = se3.exp(rng.normal(size=6))
         HD = se3.exp(rng.normal(size=6))
         T = rng.normal(size=6)
-        np.testing.assert_allclose(c.wrench(H, T, HD), _splitpd_numpy(c, H, T, HD), atol=1e-12)
+        # numba against numpy, wrenches ≲ 30 (ulp 3.6e-15): observed 3.6e-15
+        np.testing.assert_allclose(
+            c.wrench(H, T, HD), _splitpd_numpy(c, H, T, HD), rtol=0, atol=3e-14
+        )
 
 
 def test_splitpd_energy_balance_closes_with_isotropic_attitude_gain(betax):
@@ -177,13 +187,17 @@ def test_splitpd_energy_balance_closes_with_isotropic_attitude_gain(betax):
     H0 = se3.make_pose(se3.rpy_to_R(0.3, -0.2, 0.8), [0.6, -0.4, 0.3])
     res = Simulator(betax, c).run(10.0, H0=H0)
     s = res.summary()
-    assert res.ok and s["final_position_error_m"] < 1e-3
-    # RK4 at 1 ms on a 10 s transient: ~1e-10 J; 1e-8 leaves room, a wrong
+    # converged from 0.8 m and 50° away: observed 2.0e-6 m after 10 s
+    assert res.ok and s["final_position_error_m"] < 2e-5
+    # RK4 at 1 ms on a 10 s transient: observed 2.9e-10 J, bound 10×; a wrong
     # potential or dissipation leaves a residual of order 0.1 J
-    assert s["energy_balance_residual_J"] < 1e-8
+    assert s["energy_balance_residual_J"] < 3e-9
     ideal = Simulator(betax, c, ideal=True).run(10.0, H0=H0)
     Hcl = ideal.series["H_cl"][:, 0]
-    assert np.max(np.diff(Hcl)) < 1e-9  # (51): the ideal closed loop never gains energy
+    # (51): the ideal closed loop never gains energy.  Observed: H_cl falls at every
+    # tick (from 2.6 J; the smallest fall is 8e-15 J); the bound allows round-off,
+    # ≈ 20 ulp of H_cl(0)
+    assert np.max(np.diff(Hcl)) < 1e-14
 
 
 def test_splitpd_with_anisotropic_attitude_gain_has_no_closed_loop_balance(betax):
@@ -253,7 +267,7 @@ def test_user_controller_state_is_updated_and_logged(betax):
     # the tick counter: the state logged at tick k is the one in force after that
     # tick's update (until the next tick), so it has been updated k + 1 times
     np.testing.assert_array_equal(cols["ctrl_ticks"], np.arange(len(cols["t"])) + 1)
-    assert res.summary()["energy_balance_residual_J"] < 1e-8
+    assert res.summary()["energy_balance_residual_J"] < 3e-11  # RK4, 0.5 s: observed 3.8e-12
 
 
 def test_a_stiffness_step_is_paid_into_E_ref(betax):
@@ -267,8 +281,9 @@ def test_a_stiffness_step_is_paid_into_E_ref(betax):
     k = int(np.flatnonzero(c["ctrl_dk"] > 0)[0])  # first tick with the new stiffness
     e2 = c["x"][k] ** 2 + c["y"][k] ** 2 + c["z"][k] ** 2  # the set-point is the origin
     assert c["E_ref"][k - 1] == 0.0
-    assert c["E_ref"][-1] == pytest.approx(0.5 * dk * e2, rel=1e-12, abs=1e-15)
-    assert res.summary()["energy_balance_residual_J"] < 1e-8
+    # the same ½ dk |e|² of the logged (exact) state: observed 2e-16 relative
+    assert c["E_ref"][-1] == pytest.approx(0.5 * dk * e2, rel=2e-15, abs=0)
+    assert res.summary()["energy_balance_residual_J"] < 1e-10  # RK4, 3 s: observed 1.8e-11
 
 
 def test_a_python_controller_with_state_matches_the_compiled_one(betax):
@@ -295,8 +310,9 @@ def test_a_python_controller_with_state_matches_the_compiled_one(betax):
     H0 = se3.make_pose(xi=[0.4, -0.2, 0.1])
     a = Simulator(betax, pd_spec(betax, 2.0)).run(2.0, H0=H0).columns()
     b = Simulator(betax, PyPD()).run(2.0, H0=H0).columns()
+    # 200 ticks of a stable loop: the round-off does not grow (observed 4.0e-15 at most)
     for name in ("x", "y", "z", "roll", "ctrl_dk", "ctrl_ticks"):
-        np.testing.assert_allclose(b[name], a[name], atol=1e-9, err_msg=name)
+        np.testing.assert_allclose(b[name], a[name], rtol=0, atol=4e-14, err_msg=name)
 
 
 def test_controller_errors_name_the_problem(betax):
@@ -331,10 +347,12 @@ def test_reference_twist_matches_finite_differences_of_its_poses():
     h = 1e-6
     for t in (0.3, 1.1, 2.5, 3.7):
         tw = s.twists(t)
+        # forward difference: truncation h/2 |Ṫ| ≈ 7.6e-8 (|Ṫ| ≤ 0.15), observed 7.6e-8
         fd = se3.log(se3.inv(s.poses(t)) @ s.poses(t + h)) / h  # body twist of Ψ_D
-        np.testing.assert_allclose(tw[:6], fd, atol=2e-5)
+        np.testing.assert_allclose(tw[:6], fd, rtol=0, atol=3e-7)
+        # central difference: round-off eps |T| / h ≈ 1e-10 (|T| ≤ 0.5), observed 3.1e-11
         rate = (s.twists(t + h)[:6] - s.twists(t - h)[:6]) / (2 * h)
-        np.testing.assert_allclose(tw[6:], rate, atol=2e-4)
+        np.testing.assert_allclose(tw[6:], rate, rtol=0, atol=3e-10)
     np.testing.assert_array_equal(s.twists(5.0), 0.0)  # held after the last keyframe
     np.testing.assert_array_equal(Schedule([Keyframe(0.0), Keyframe(1.0, (1, 0, 0))],
                                            "step").twists(0.5), 0.0)  # fmt: skip
@@ -360,7 +378,8 @@ def test_controller_sees_the_reference_twist_and_the_sensed_wrench(betax):
     )
     rec = np.concatenate(seen)
     assert np.all(rec["has_ws"] == 1.0)
-    np.testing.assert_allclose(rec["T_ref"][10], [0, 0, 0, 0.1, 0, 0], atol=1e-12)
+    # 0.1 m/s from the schedule's interpolation: observed 1.4e-16
+    np.testing.assert_allclose(rec["T_ref"][10], [0, 0, 0, 0.1, 0, 0], rtol=0, atol=1e-15)
     s = res.series
     r_E = betax.H_B_E[:3, 3]
     ks = np.flatnonzero(s["contact"][:, 0, 0] > 1.0)
@@ -370,7 +389,8 @@ def test_controller_sees_the_reference_twist_and_the_sensed_wrench(betax):
         f_B = R.T @ s["contact"][k, 0, 4:7]
         W = np.concatenate([np.cross(r_E, f_B), f_B])
         assert np.linalg.norm(f_B) > 1.0  # really in contact
-        np.testing.assert_allclose(rec["W_s"][k], W, atol=1e-9)
+        # the same products in the loop (observed 2.2e-20); a few ulp of |W| ≲ 5
+        np.testing.assert_allclose(rec["W_s"][k], W, rtol=0, atol=5e-15)
     free = []
 
     class Free:

@@ -1,6 +1,13 @@
 """PX4 ([6/6] item 2): the airframe's parameters against numbers written from the
 geometry, PX4's effectiveness formula (from its ActuatorEffectivenessRotors)
-against phuav's allocation matrix, PX4's setpoint normalisation, and the frames."""
+against phuav's allocation matrix, PX4's setpoint normalisation, and the frames.
+
+Tolerances: double round-off of a few operations on O(1) numbers (a few ulp,
+bounds ≈ 10× observed; pinv's SVD likewise); the 9 significant digits the airframe
+file prints (%.9g: ≤ 5e-9 relative per parameter), bound 8× the error observed for
+the three vehicles tested; exact equality where the map only permutes and flips
+signs; the setpoints' range [−1, 1] is PX4's specification, not an accuracy.  Note
+pytest.approx(x, rel=r) alone keeps its default abs=1e-12, so abs=0 is given."""
 
 from __future__ import annotations
 
@@ -55,14 +62,16 @@ def test_betax_airframe_numbers_from_the_geometry():
     assert p["CA_AIRFRAME"] == 0 and p["CA_ROTOR_COUNT"] == 6
     r0 = [p[f"CA_ROTOR0_{c}"] for c in ("PX", "PY", "PZ", "AX", "AY", "AZ", "KM")]
     # u1 = Rx(47°) e3 = (0, −sin 47°, cos 47°) in FLU -> (0, sin 47°, −cos 47°) in FRD
-    assert r0 == pytest.approx([0.34, 0.0, 0.0, 0.0, S47, -C47, +0.0135], abs=1e-12)
+    # (sin, cos and a rotation of O(1) numbers: observed 1.1e-16 here and below)
+    assert r0 == pytest.approx([0.34, 0.0, 0.0, 0.0, S47, -C47, +0.0135], abs=1e-15)
     r1 = [p[f"CA_ROTOR1_{c}"] for c in ("PX", "PY", "PZ", "AX", "AY", "AZ", "KM")]
     # ξ2 = 0.34 (cos 60°, sin 60°, 0); u2 = Rz(60°) (0, sin 47°, cos 47°)
     s60, c60 = math.sin(math.pi / 3), 0.5
     assert r1 == pytest.approx(
-        [0.34 * c60, -0.34 * s60, 0.0, -s60 * S47, -c60 * S47, -C47, -0.0135], abs=1e-12
+        [0.34 * c60, -0.34 * s60, 0.0, -s60 * S47, -c60 * S47, -C47, -0.0135], abs=1e-15
     )
-    assert p["CA_ROTOR0_CT"] == pytest.approx(2.031e-5 * 920.0**2, rel=1e-12)  # 17.19 N
+    # 17.19 N, the same product k_f ω_max² (observed bit-equal): a few ulp
+    assert p["CA_ROTOR0_CT"] == pytest.approx(2.031e-5 * 920.0**2, rel=1e-15, abs=0)
     assert p["THR_MDL_FAC"] == 1.0
 
 
@@ -83,7 +92,9 @@ def test_px4_effectiveness_equals_phuav_allocation(overrides):
     E = _px4_effectiveness(p)
     F = np.diag([1.0, -1.0, -1.0, 1.0, -1.0, -1.0])
     ct = np.array([p[f"CA_ROTOR{i}_CT"] for i in range(6)])
-    np.testing.assert_allclose(F @ E / ct, v.allocation_matrix, atol=2e-8)
+    # %.9g rounds each printed position and axis by ≤ 5e-9 relative (CT cancels in
+    # E / CT); entries of M are ≤ 1: observed 2.5e-10 at most over the three vehicles
+    np.testing.assert_allclose(F @ E / ct, v.allocation_matrix, rtol=0, atol=2e-9)
 
 
 def test_setpoint_scale_of_an_upright_quad_is_the_share_of_full_thrust():
@@ -101,13 +112,15 @@ def test_setpoint_scale_of_an_upright_quad_is_the_share_of_full_thrust():
         E[:3, i] = ct * np.cross([x, y, 0.0], a) - ct * km * s * a
         E[3:, i] = ct * a
     sc = setpoint_scale(E)
-    assert sc[3] == pytest.approx(1.0 / (4.0 * ct))  # only z has thrust: |row| = 1/(4 ct)
+    # pinv by SVD of a 6×4 matrix, then row norms: observed ≤ 3.6e-16 relative
+    rel = 5e-15
+    assert sc[3] == pytest.approx(1.0 / (4.0 * ct), rel=rel, abs=0)  # only z has thrust
     # roll: τ_x = ct · y · (−a_z)… each rotor ±ct d: pinv column entries ±1/(4 ct d)
-    assert sc[0] == pytest.approx(math.sqrt(4 * (1 / (4 * ct * d)) ** 2 / 2.0))
-    assert sc[2] == pytest.approx(1.0 / (4.0 * ct * km))
+    assert sc[0] == pytest.approx(math.sqrt(4 * (1 / (4 * ct * d)) ** 2 / 2.0), rel=rel, abs=0)
+    assert sc[2] == pytest.approx(1.0 / (4.0 * ct * km), rel=rel, abs=0)
     lam = 3.0
     W = np.array([0.0, 0.0, 0.0, 0.0, 0.0, -4 * lam])  # FRD: up is −z
-    assert (sc * W)[5] == pytest.approx(-lam / ct)
+    assert (sc * W)[5] == pytest.approx(-lam / ct, rel=rel, abs=0)
 
 
 def test_setpoint_scale_counts_only_the_rotors_that_act_on_roll():
@@ -121,8 +134,9 @@ def test_setpoint_scale_counts_only_the_rotors_that_act_on_roll():
         E[:3, i] = ct * np.cross([x, y, 0.0], a) - ct * km * sg * a
         E[3:, i] = ct * a
     sc = setpoint_scale(E)
-    assert sc[0] == pytest.approx(1.0 / (math.sqrt(2.0) * ct * d))
-    assert sc[3] == sc[4] == sc[5] == pytest.approx(1.0 / (4.0 * ct))  # x, y take z's
+    # pinv by SVD, as above: observed ≤ 5.4e-16 relative
+    assert sc[0] == pytest.approx(1.0 / (math.sqrt(2.0) * ct * d), rel=5e-15, abs=0)
+    assert sc[3] == sc[4] == sc[5] == pytest.approx(1.0 / (4.0 * ct), rel=5e-15, abs=0)
 
 
 def test_setpoints_allocated_by_px4_give_phuavs_thrusts():
@@ -136,8 +150,9 @@ def test_setpoints_allocated_by_px4_give_phuavs_thrusts():
     E = _px4_effectiveness(p)
     mix_n = np.linalg.pinv(E) / setpoint_scale(E)
     u = mix_n @ np.concatenate([tau_sp, thr_sp])
-    np.testing.assert_allclose(u, thrusts_to_actuator_motors(lam, v), rtol=1e-9, atol=1e-12)
-    assert np.all(np.abs(np.concatenate([tau_sp, thr_sp])) <= 1.0)
+    # two pinv (SVD) products of a 6×6 matrix on commands u ≤ 0.35: observed 3.1e-16
+    np.testing.assert_allclose(u, thrusts_to_actuator_motors(lam, v), rtol=0, atol=3e-15)
+    assert np.all(np.abs(np.concatenate([tau_sp, thr_sp])) <= 1.0)  # PX4's range (a spec)
 
 
 def test_frames_by_hand():
@@ -146,10 +161,13 @@ def test_frames_by_hand():
     H = np.eye(4)
     H[:3, 3] = [1.0, 2.0, 3.0]
     p, q = pose_to_ned_frd(H)
-    np.testing.assert_allclose(p, [2.0, 1.0, -3.0])
-    np.testing.assert_allclose(q, [math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)])
-    # a roll rate about FLU x stays about FRD x; a left velocity is −y; up is −z
-    np.testing.assert_allclose(twist_to_frd([1, 2, 3, 4, 5, 6]), [1, -2, -3, 4, -5, -6])
+    # a permutation and sign flips of small integers: exact
+    np.testing.assert_array_equal(p, [2.0, 1.0, -3.0])
+    # a rotation matrix to a quaternion (a square root): observed 1.1e-16
+    q_exp = [math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)]
+    np.testing.assert_allclose(q, q_exp, rtol=0, atol=1e-15)
+    # a roll rate about FLU x stays about FRD x; a left velocity is −y; up is −z (exact)
+    np.testing.assert_array_equal(twist_to_frd([1, 2, 3, 4, 5, 6]), [1, -2, -3, 4, -5, -6])
 
 
 def test_the_cli_airframe_is_a_px4_file():

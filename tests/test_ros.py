@@ -1,6 +1,11 @@
 """ROS 2 bags ([6/6] item 1): a run written as a rosbag2 in MCAP storage, read
 back with the independent ``mcap`` / ``mcap-ros2-support`` readers (and rosbags'
-own), against log.csv."""
+own), against log.csv.
+
+Tolerances: the bag carries the logged floats exactly (exact equality); the
+quantities it derives (the quaternion, the body-frame velocity, the rotor
+speed) are compared with the same formulas written out here, to double
+round-off, a few ulps."""
 
 from __future__ import annotations
 
@@ -97,18 +102,21 @@ def test_the_bag_reads_back_with_the_mcap_readers(run):
         p = pose.pose.position
         assert (p.x, p.y, p.z) == (row["x"], row["y"], row["z"])  # exactly the logged floats
         R = _zyx(row["roll"], row["pitch"], row["yaw"])
-        np.testing.assert_allclose(_quat_matrix(pose.pose.orientation), R, atol=1e-12)
+        # R → quaternion against R from the logged degrees: round-off, observed 1.1e-16
+        np.testing.assert_allclose(_quat_matrix(pose.pose.orientation), R, rtol=0, atol=1e-15)
         tw, _ = msgs[("/twist", i)]
         assert tw.header.frame_id == "base_link"
         v = R.T @ row[["vx", "vy", "vz"]].to_numpy(dtype=float)  # world -> body
+        # round-off of Rᵀ v at |v| ≤ 0.03 m/s here: observed 6.9e-18 m/s
         np.testing.assert_allclose([tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z], v,
-                                   atol=1e-12)  # fmt: skip
+                                   rtol=0, atol=5e-17)  # fmt: skip
         assert tw.twist.angular.x == row["wx"]
         js, _ = msgs[("/rotors", i)]
         lam = row[[f"lambda_{k}" for k in range(1, 7)]].to_numpy(dtype=float)
         assert js.name == [f"rotor_{k}" for k in range(1, 7)]
         np.testing.assert_array_equal(js.effort, lam)
-        np.testing.assert_allclose(js.velocity, np.sqrt(lam / k_f), rtol=1e-12)
+        # √(λ/k_f) in another evaluation order differs by ≤ 2 ulp; observed identical
+        np.testing.assert_allclose(js.velocity, np.sqrt(lam / k_f), rtol=1e-15)
         tf, _ = msgs[("/tf", i)]
         frames = [(x.header.frame_id, x.child_frame_id) for x in tf.transforms]
         assert frames == [("world", "base_link"), ("base_link", "tool"), ("world", "setpoint")]

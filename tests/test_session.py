@@ -3,7 +3,13 @@
 The expected values come from Simulator.run (the session must be the same
 run, to the last bit, when nothing is changed between steps), from a fresh
 session (a restarted vehicle is a new run) and from the numpy EB-PBC
-(the potential jump a moved set-point injects)."""
+(the potential jump a moved set-point injects).
+
+Tolerances, by class: a session against its run is bit for bit (exact
+equality); the same quantity by two routes (the loop's E_ref and W_des against
+the numpy EB-PBC, a constant-force flight against ½ (F/m) t²) to double
+round-off; the energy balance to RKMK4 truncation error at h = 1 ms, 10x the
+observed residual; "it pushed" guards sit well below the observed force."""
 
 import json
 import warnings
@@ -125,9 +131,12 @@ def test_a_moved_set_point_is_booked_as_the_spring_energy_it_injects():
     res = s.result()
     assert abs(jump) > 0.1
     E_ref = res.series["E_ref"][-1, 0]
+    # double round-off (observed bit-identical)
     np.testing.assert_allclose(E_ref, jump, rtol=1e-12, atol=1e-12)
-    # with the jump booked the closed-loop balance closes as in a run without one
-    assert abs(res.summary()["energy_balance_residual_J"]) < 1e-3 * abs(jump)
+    # with the jump booked the closed-loop balance closes as in a run without one:
+    # RKMK4 at h = 1 ms, observed 4.8e-10 J (README: 3.4e-10 J for free flight),
+    # against 0.16 J were the jump not booked
+    assert abs(res.summary()["energy_balance_residual_J"]) < 5e-9
 
 
 def test_changed_gains_are_booked_and_take_effect():
@@ -141,11 +150,12 @@ def test_changed_gains_are_booked_and_take_effect():
     np.testing.assert_array_equal(s.params[0], stiff.params)
     s.step()
     res = s.result()
-    np.testing.assert_allclose(res.series["E_ref"][-1, 0], jump, rtol=1e-12)
+    np.testing.assert_allclose(res.series["E_ref"][-1, 0], jump, rtol=1e-12)  # round-off
     # the law of the new gains drove the last tick (ideal sensing: W of the true state)
     ser = {k: res.series[k][-1, 0] for k in ("H", "T", "HID", "W_des")}
     W = stiff.wrench(ser["H"], ser["T"], ser["HID"])
-    np.testing.assert_allclose(ser["W_des"], W, rtol=1e-9, atol=1e-9)
+    # compiled law against numpy: double round-off of a 40 N wrench (observed bit-identical)
+    np.testing.assert_allclose(ser["W_des"], W, rtol=1e-12, atol=1e-12)
 
 
 def test_a_commanded_wrench_drives_the_vehicle():
@@ -159,8 +169,10 @@ def test_a_commanded_wrench_drives_the_vehicle():
     hover = np.r_[0, 0, 0, 0, 0, m * g]
     s.set_params(hover + np.r_[0, 0, 0, 0, 0, 1.0])
     s.step(100)  # 1 s; the motors start at their first command, which holds
-    np.testing.assert_allclose(s.H[0, :3, 3], [0, 0, 0.5 / m], atol=1e-9)  # z = ½ (F/m) t²
-    np.testing.assert_allclose(s.H[0, :3, :3], np.eye(3), atol=1e-12)
+    # RK4 is exact on a constant acceleration: round-off over 1000 steps, observed
+    # 1.4e-14 m (position) and 2.4e-14 (rotation)
+    np.testing.assert_allclose(s.H[0, :3, 3], [0, 0, 0.5 / m], rtol=0, atol=1e-13)  # z = ½ (F/m) t²
+    np.testing.assert_allclose(s.H[0, :3, :3], np.eye(3), rtol=0, atol=2e-13)
 
 
 def test_session_refusals_are_one_clear_line():

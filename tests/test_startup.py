@@ -3,6 +3,10 @@
 Each check runs in a fresh interpreter and looks at ``sys.modules`` (never at
 a wall-clock time): the heavy libraries must be imported by the commands that
 need them, not up front.
+
+One numerical check (test_compiled_linear_algebra_works_without_scipy_linalg): the
+compiled product of small integers must be exact, the compiled inverse equal to
+numpy's to 1e-15 (≈ 5 ulp of its 0.6; observed bit-equal: the same LAPACK routines).
 """
 
 import json
@@ -85,7 +89,9 @@ def test_compiled_linear_algebra_works_without_scipy_linalg():
         "    return np.dot(a, a), np.linalg.inv(a)\n"
         "a = np.array([[2.0, 1.0], [1.0, 3.0]])\n"
         "p, q = f(a)\n"
-        "assert np.allclose(p, a @ a) and np.allclose(q, np.linalg.inv(a))\n"
+        # integer products are exact; inv: the same LAPACK getrf/getri, observed bit-equal
+        "assert np.array_equal(p, a @ a)\n"
+        "assert np.allclose(q, np.linalg.inv(a), rtol=0, atol=1e-15)\n"
         "assert 'scipy.linalg' not in sys.modules\n"
     )
     loaded_after(code)

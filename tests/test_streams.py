@@ -5,6 +5,11 @@ its index: not on the batch size, not on its neighbours, and a batch with one
 seed per vehicle gives each vehicle, bit for bit, its run alone.  The expected
 numbers of the first tick come from numpy's SeedSequence as documented in
 ``phuav.sim.simulator.vehicle_streams``, not from the simulator.
+
+Tolerances: bit-for-bit equality for the runs (the claim is "bit for bit"); the
+first estimate, true position plus σ_p n, to 1e-15 m, ≈ 4 ulp of its O(1) m
+coordinates (observed bit-equal: it is the same sum; the bound allows the
+estimator to compute it in another order).
 """
 
 import warnings
@@ -81,6 +86,7 @@ def test_the_first_estimate_is_the_documented_stream(n, i):
         root = np.random.SeedSequence(11, spawn_key=(0x7E41C1E, i))
     sense = np.random.Generator(np.random.PCG64(root.spawn(4)[1]))
     expect = H0[:3, 3] + 0.01 * sense.standard_normal(3)
+    # one product and one sum: observed bit-equal; 1e-15 m ≈ 4 ulp of a 1 m coordinate
     np.testing.assert_allclose(H_est[i, :3, 3], expect, rtol=0, atol=1e-15)
     s.close()
 

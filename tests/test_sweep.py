@@ -2,6 +2,12 @@
 
 CI runs short sweeps (a few runs of a 2-6 s free flight); the large sweep is
 behind ``-m slow``.
+
+Tolerances: rows are compared exactly (same seed, same row, bit for bit); a
+sum of six logged times and a log-uniform draw's range to double round-off;
+the Monte Carlo's final error is its physical offset (m − m̂) g / K_t plus the
+seeded, deterministic remainder of the transient at 30 s, bounded a few times
+above the observed remainder.
 """
 
 import importlib.util
@@ -65,7 +71,8 @@ def test_local_sweep_has_every_run_once_and_a_rerun_runs_nothing(tmp_path):
     # the perturbations reach the simulation: different masses, different flights
     assert table["final_position_error_m"].nunique() == 6
     per_rotor = table[[f"time_saturated_s_{k}" for k in range(1, 7)]].sum(axis=1)
-    np.testing.assert_allclose(table["time_saturated_s"], per_rotor)
+    # a sum of six numbers: ≤ 5 ulp (observed identical)
+    np.testing.assert_allclose(table["time_saturated_s"], per_rotor, rtol=1e-15, atol=0)
     assert df.attrs["executed"] == 6
     assert n_parts(tmp_path) == 3
     assert (tmp_path / "summary.png").stat().st_size > 0
@@ -381,6 +388,8 @@ def test_uniform_and_loguniform_draws_stay_in_range(lo, width, i):
     assert lo <= d.draw(rng) <= hi
     if lo > 0:
         g = parse_vary("vehicle.mass", f"loguniform:{lo!r}:{hi!r}")
+        # exp(log-uniform): round-off ε |ln x| ≤ 2.2e-16 · 708 ≈ 1.6e-13 for normal
+        # floats; observed up to 5.7e-14 over 3000 random ranges
         assert lo * (1 - 1e-12) <= g.draw(rng) <= hi * (1 + 1e-12)
 
 
@@ -408,7 +417,10 @@ def test_free_flight_converges_under_mass_inertia_and_damping_uncertainty(tmp_pa
     assert (df["status"] == "finished").all()
     assert df["converged"].all()
     offset = (df["vehicle.mass"] - 1.73).abs() * 9.81 / 12.0
-    assert (df["final_position_error_m"] < offset + 0.01).all()
+    # what is left of the transient at 30 s (seeded, deterministic): observed at most
+    # 7.7e-9 m over the 12 runs, 1.9e-7 m over the 120 (its least-damped draws)
+    slack = 5e-8 if n == 12 else 2e-6
+    assert (df["final_position_error_m"] < offset + slack).all()
 
 
 def test_a_batched_chunk_is_its_runs_one_by_one(tmp_path, monkeypatch):

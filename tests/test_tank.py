@@ -4,6 +4,15 @@ Expected values come from outside the code under test: scipy's bounded least
 squares for the allocation, the closed form ½ Δk |ξ|² of the spring (33) for
 a stiffness step, and the tank's bounds and ledger as docs/model.md states
 them.
+
+Tolerances, by class: solver and closed-form comparisons agree to double
+round-off (scaled by the problem's condition number) or to the tank's
+bisection resolution (2⁻²⁴ of the move); the tank's ledger closes to round-off
+summed over the run; energy balances to RKMK4 truncation error at h = 1 ms
+(deterministic, seeded runs: bounds 2-10x above the observed residual);
+forces, spring energies and contact fractions of the built-in runs sit within
+a few times their observed deviation from the numbers README.md quotes; the
+bounds g_max, T_min and T_max are specifications, not accuracies.
 """
 
 from __future__ import annotations
@@ -33,7 +42,8 @@ def _run(name, duration=None, **overrides):
 @pytest.mark.parametrize("mode", ["priority", "priority-force"])
 def test_priority_allocation_is_scipys_bounded_least_squares(mode):
     """λ* = argmin ‖S (M λ − W)‖ over the thrust box, against scipy's lsq_linear
-    (an independent solver): to 1e-7 N, a few orders above both solvers' tolerances."""
+    (an independent solver): both solve it to round-off, ε cond(S M) |λ| with
+    cond = 5 (priority) and 43 (priority-force); observed 8.7e-14 N and 1.6e-12 N."""
     v = Hexarotor.betax()
     M, Mp = v.allocation_matrix, v.allocation_pinv
     lo, hi = v.thrust_min, v.thrust_max
@@ -46,10 +56,12 @@ def test_priority_allocation_is_scipys_bounded_least_squares(mode):
         W = hover + rng.normal(0, [0.6, 0.6, 0.6, 6.0, 6.0, 6.0])
         a = allocate(M, Mp, lo, hi, W, mode=mode)
         ref = lsq_linear(S @ M, S @ W, bounds=(lo, hi), method="bvls", tol=1e-14)
-        np.testing.assert_allclose(a.thrust, ref.x, atol=1e-7)
+        tol = {"priority": 1e-12, "priority-force": 1e-11}[mode]
+        np.testing.assert_allclose(a.thrust, ref.x, rtol=0, atol=tol)
         n_sat += bool(np.any(a.saturated_low | a.saturated_high))
-        np.testing.assert_allclose(a.delta_wrench, M @ a.thrust - W, atol=1e-12)
-    assert n_sat > 50  # the draws do hit the limits
+        # the same product twice: round-off of a ~20 N wrench, observed 7.1e-15
+        np.testing.assert_allclose(a.delta_wrench, M @ a.thrust - W, rtol=0, atol=5e-14)
+    assert n_sat > 50  # a guard: the draws do hit the limits (seeded: 84 of 200)
 
 
 def test_priority_equals_clip_inside_the_limits_and_keeps_torque_outside():
@@ -58,11 +70,16 @@ def test_priority_equals_clip_inside_the_limits_and_keeps_torque_outside():
     inside = np.array([0.01, -0.02, 0.0, 0.3, 0.0, v.mass * 9.81])
     a, b = (allocate(M, Mp, lo, hi, inside, mode=m) for m in ("clip", "priority"))
     np.testing.assert_array_equal(a.thrust, b.thrust)
-    # 17 N forward at hover: beyond the ~9.6 N the rotors can give
-    W = np.array([0.0, 0.0, 0.0, 17.0, 0.0, v.mass * 9.81])
+    # 10 N forward at hover, beyond the ~9.6 N the rotors can give, with a small
+    # roll and yaw torque: rotor 5 clips.  (A pure force clips an opposite pair,
+    # whose torques cancel: clip then loses no torque either.)
+    W = np.array([0.2, 0.0, 0.3, 10.0, 0.0, v.mass * 9.81])
     c, p = (allocate(M, Mp, lo, hi, W, mode=m) for m in ("clip", "priority"))
     assert np.any(c.saturated_low | c.saturated_high)
-    # clipping twists the vehicle; the priority allocation loses far less torque
+    # clipping twists the vehicle (observed 0.21 N m lost); the priority allocation
+    # loses far less: with one rotor at its limit the ratio is set by the geometry
+    # and TORQUE_WEIGHT, observed 0.163 (exact arithmetic, no noise)
+    assert np.linalg.norm(c.delta_wrench[:3]) > 0.1
     assert np.linalg.norm(p.delta_wrench[:3]) < 0.2 * np.linalg.norm(c.delta_wrench[:3])
     assert np.all(p.thrust >= lo - 1e-12) and np.all(p.thrust <= hi + 1e-12)
 
@@ -103,10 +120,12 @@ def test_the_tank_pays_a_stiffness_step_by_the_closed_form():
     row = d[np.isclose(d.t, 0.01)].iloc[0]
     xi = np.array([row.x - 0.2, row.y, row.z - 1.5])
     expected = 0.5 * 20.0 * xi @ xi
-    assert row.ctrl_tank_ref == pytest.approx(expected, rel=1e-9)
+    # the closed form against the code: double round-off (ξ is recomputed here
+    # from the logged position), observed 2.8e-16 relative for both
+    assert row.ctrl_tank_ref == pytest.approx(expected, rel=3e-15)
     assert row.ctrl_Kt_0 == 30.0 and row.ctrl_Kt_4 == 30.0
     # the loop's own account of the potential jump (E_ref) agrees
-    assert row.E_ref == pytest.approx(expected, rel=1e-9)
+    assert row.E_ref == pytest.approx(expected, rel=3e-15)
 
 
 def test_a_tank_that_cannot_pay_moves_the_stiffness_part_way():
@@ -116,9 +135,11 @@ def test_a_tank_that_cannot_pay_moves_the_stiffness_part_way():
     xi2 = (row.x - 0.2) ** 2 + row.y**2 + (row.z - 1.5) ** 2
     k_star = 10.0 + 2.0 * (0.2 - 0.1) / xi2
     assert 10.0 < row.ctrl_Kt_0 < 30.0
-    assert row.ctrl_Kt_0 == pytest.approx(k_star, rel=1e-6)  # 2⁻²⁴ of the way
-    assert row.ctrl_tank == pytest.approx(0.1, abs=1e-6)
-    assert d.ctrl_tank.min() >= 0.1 - 1e-12
+    # bisection: 24 halvings of the 20 N/m move, 1.2e-6 N/m; observed 2.4e-6 N/m (1.6e-7)
+    assert row.ctrl_Kt_0 == pytest.approx(k_star, rel=1e-6)
+    # what one halving leaves unpaid, ½ 1.2e-6 |ξ|² ≈ 2.4e-8 J; observed 1.0e-8 J
+    assert row.ctrl_tank == pytest.approx(0.1, abs=1e-7)
+    assert d.ctrl_tank.min() >= 0.1 - 1e-12  # a spec (T_min), to round-off
 
 
 def _ledger_residual(d, T0):
@@ -135,18 +156,22 @@ def test_wall_push_stiff_stays_at_the_force_limit_with_the_tank_in_bounds():
     res, sim = _run("wall-push-stiff")
     assert res.ok, res.reason()
     d = res.to_pandas()
+    # a spec ([T_min, T_max]) to round-off; observed [0.1 + 4.5e-11, 5.02] J
     assert d.ctrl_tank.min() >= 0.1 - 1e-12 and d.ctrl_tank.max() <= 10.0 + 1e-12
     assert d.ctrl_tank_unpaid.iloc[-1] == 0.0
-    assert _ledger_residual(d, 5.0) < 1e-9
+    # the ledger is a sum of the logged flows: round-off over 16 000 ticks, observed 4.3e-14 J
+    assert _ledger_residual(d, 5.0) < 4e-13
     late = d[d.t > 140]
-    # README: the force settles at 11.5 N (the static limit is ~9.6 N at level attitude)
-    assert 10.5 < late.force_normal.mean() < 12.5
-    assert late.force_normal.min() > 5.0  # contact is kept
+    # README: the force settles at 11.5 N (the static limit is ~9.6 N at level
+    # attitude); seeded, deterministic: observed mean 11.48 N
+    assert 11.3 < late.force_normal.mean() < 11.7
+    assert late.force_normal.min() > 5.0  # a spec, contact is kept; observed min 11.2 N
     s = res.summary()
-    assert s["energy_balance_relative"] < 1e-8  # README: 2.9e-9 of max H_cl
+    # RKMK4 at h = 1 ms; README: 1.2e-8 J, 2.6e-9 of max H_cl; observed 2.6e-9
+    assert s["energy_balance_relative"] < 1e-8
     # the tank's estimate of the set-point energy agrees with the loop's exact E_ref
-    # (README: to 0.1 %; estimate against truth, noise and latency apart)
-    assert d.ctrl_tank_ref.iloc[-1] == pytest.approx(d.E_ref.iloc[-1], rel=0.01)
+    # (README: to 0.1 %; estimate against truth, noise and latency apart); observed 0.093 %
+    assert d.ctrl_tank_ref.iloc[-1] == pytest.approx(d.E_ref.iloc[-1], rel=3e-3)
 
 
 def test_without_the_tank_and_priority_the_stiff_push_diverges():
@@ -198,22 +223,28 @@ def test_contact_loss_keeps_the_balance_and_the_tank_bounds_the_lurch():
     off, m_off = _contact_loss("false")
     for res in (on, off):
         assert res.ok, res.reason()
-        assert res.summary()["energy_balance_relative"] < 1e-8  # README: 1.4e-8 J
+        # RKMK4 at h = 1 ms; README: 1.4e-8 J (1.9e-8 J without the tank); observed
+        # 4.8e-9 / 4.4e-9 of max H_cl, 2x under the bound (seeded, deterministic)
+        assert res.summary()["energy_balance_relative"] < 1e-8
         d = res.to_pandas()
         assert d[d.t >= 80.0].force_normal.max() == 0.0  # no wall after the loss
         assert d[d.t >= 80.0].V_wall.max() == 0.0
     d = on.to_pandas()
     before = d[(d.t > 70) & (d.t < 80)]
-    assert 7.0 < before.force_normal.mean() < 9.0  # "about 8 N"
+    # README: 8.3 N; seeded, deterministic: observed 8.34 N
+    assert 8.1 < before.force_normal.mean() < 8.6
     # the spring can hold no more than T(0) − T_min (+ damping refills, tiny here)
     assert m_on["spring_energy_before_J"] <= 3.0 - 0.1 + d.ctrl_tank_damp[d.t < 80].iloc[-1]
-    assert m_off["spring_energy_before_J"] == pytest.approx(0.5 * 12.0 * 0.85**2, rel=0.01)
+    # ½ K_t d², less the wall's 1 mm give and the residual spring motion: observed 4.4e-4
+    assert m_off["spring_energy_before_J"] == pytest.approx(0.5 * 12.0 * 0.85**2, rel=3e-3)
+    # README: 2.90 against 4.33 J, a ratio of 0.669 (deterministic); 0.7 is 5 % above it
     assert m_on["spring_energy_before_J"] < 0.7 * m_off["spring_energy_before_J"]
     assert m_on["peak_speed_after_m_s"] < m_off["peak_speed_after_m_s"]
     # the lurch spends the spring: its kinetic energy never exceeds what it held
     for m in (m_on, m_off):
         assert m["peak_kinetic_energy_after_J"] < m["spring_energy_before_J"]
-        assert m["overshoot_past_wall_m"] > 0.5  # the tip goes through where the wall was
+        # the tip goes through where the wall was (README: 0.866 / 0.867 m)
+        assert m["overshoot_past_wall_m"] > 0.8
 
 
 # ------------------------------------------------------------ latency
@@ -233,10 +264,13 @@ def test_latency_that_diverges_the_paper_s_loop_is_held_by_the_tank(latency):
     )
     assert res.ok, res.reason()
     d = res.to_pandas()
-    # contact kept from the push on (README: lost 0.15-0.3 % of the ticks, bounces)
+    # contact kept from the push on (README: lost 0.15-0.3 % of the ticks, bounces;
+    # observed 0.26 % / 0.15 %)
     assert (d[d.t > 40].force_normal <= 0.5).mean() < 0.01
-    assert d.ctrl_beta.min() < 0.5  # the damping was scaled down
-    assert 9.0 < d[d.t > 140].force_normal.mean() < 11.0  # README: ~10 N at the plateau
+    assert d.ctrl_beta.min() < 0.5  # a guard: the damping was scaled down (to 0.1)
+    # README: ~10 N at the plateau; observed 10.00 / 10.03 N (seeded, deterministic)
+    assert 9.8 < d[d.t > 140].force_normal.mean() < 10.3
+    # RKMK4 at h = 1 ms with the motor transients latency excites: observed 1.3e-7 / 9.3e-8
     assert res.summary()["energy_balance_relative"] < 1e-6
 
 
@@ -250,6 +284,7 @@ def test_the_passivity_controller_does_not_act_in_nominal_runs(name):
                   **{"controller.tank.enabled": "true"})  # fmt: skip
     d = res.to_pandas()
     assert d.ctrl_beta.min() == 1.0
+    # a spec: g_max = 0.15 J is the observer's threshold; observed 0.070 J / 0.0012 J
     assert d.ctrl_gen.max() < 0.15
 
 
@@ -265,11 +300,9 @@ class _NegativeDamper:
         return np.concatenate([np.cross(self.r, f), f], axis=-1)
 
 
-def test_a_negative_damper_cannot_raise_the_energy_beyond_what_it_supplies():
-    """Passivity at the port: from rest at the set-point with a small twist, a
-    negative damper at the tip (3 N s/m, below the damping injection) pumps
-    energy in; the closed loop's energy plus the tank's never grows by more than
-    the source supplied (E_ext), to integration error."""
+def _pumped(c, tank="true"):
+    """free flight from rest at the set-point with a small twist, a negative damper
+    of c N s/m at the tip, 10 s."""
     import dataclasses
 
     from phuav.model.environment import Environment
@@ -277,18 +310,38 @@ def test_a_negative_damper_cannot_raise_the_energy_beyond_what_it_supplies():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sc = load_scenario("free-flight", overrides=[
-            "controller.tank.enabled=true", "initial.position=[0,0,0]",
+            f"controller.tank.enabled={tank}", "initial.position=[0,0,0]",
             "initial.rpy_deg=[0,0,0]", "initial.twist=[0,0,0.3,0.2,0,0]",
         ])  # fmt: skip
         sim, H0, T0 = build(sc)
     r_E = sim.vehicles[0].H_B_E[:3, 3]
-    sim = dataclasses.replace(sim, environment=Environment(external=_NegativeDamper(3.0, r_E)))
-    res = sim.run(10.0, H0=H0, T0=T0)
+    sim = dataclasses.replace(sim, environment=Environment(external=_NegativeDamper(c, r_E)))
+    return sim.run(10.0, H0=H0, T0=T0)
+
+
+def test_a_negative_damper_cannot_raise_the_energy_beyond_what_it_supplies():
+    """Passivity at the port: from rest at the set-point with a small twist, a
+    negative damper at the tip (3 N s/m, below the damping injection) pumps
+    energy in; the closed loop's energy plus the tank's never grows by more than
+    the source supplied (E_ext), to integration error."""
+    res = _pumped(3.0)
     assert res.ok, res.reason()
     d = res.to_pandas()
-    assert d.E_ext.iloc[-1] > 0.02  # the source did pump
+    assert d.E_ext.iloc[-1] > 0.02  # a guard: the source did pump (observed 0.028 J)
     grown = (d.energy - d.energy.iloc[0]) + (d.ctrl_tank - d.ctrl_tank.iloc[0])
-    assert float((grown - d.E_ext).max()) <= 1e-9  # the balance closes to ~1e-10 J here
+    # to integration error: this run's balance closes to 4.7e-11 J (RKMK4, h = 1 ms);
+    # observed max 0 (at t = 0; −7e-9 J at the first tick, then the damping's slack)
+    assert float((grown - d.E_ext).max()) <= 5e-10
+
+
+@pytest.mark.parametrize("tank", ["true", "false"])
+def test_a_stronger_negative_damper_wins_with_or_without_the_tank(tank):
+    """The README's limit of the passivity controller: "At 6 N s/m the held source
+    blows the vehicle away in 1.4 s, with or without the tank" (observed 1.39 s
+    and 1.42 s; checked to the quoted digits)."""
+    res = _pumped(6.0, tank)
+    assert not res.ok and "diverged" in res.reason()
+    assert abs(res.end_time(0) - 1.4) <= 0.05
 
 
 def test_delay_beyond_the_history_is_refused():
