@@ -92,15 +92,30 @@ def pd_dissipation(inp, p, x):
     return s
 
 
+def pd_potential_twice(inp, p, x):
+    """A deliberate mistake: V with twice the position spring (the law is unchanged)."""
+    H, HD = inp.H, inp.H_ref
+    V = 0.0
+    tr = 0.0
+    for i in range(3):
+        e = H[i, 3] - HD[i, 3]
+        V += p[KP] * e * e  # ½ (2 k_p) |e|²
+        tr += HD[0, i] * H[0, i] + HD[1, i] * H[1, i] + HD[2, i] * H[2, i]
+    return V + 0.5 * p[KR] * (3.0 - tr)
+
+
 FUNCTIONS = compile_controller(
     pd_wrench, update=pd_update, potential=pd_potential, dissipation=pd_dissipation
 )
+WRONG = compile_controller(
+    pd_wrench, update=pd_update, potential=pd_potential_twice, dissipation=pd_dissipation
+)
 
 
-def pd_controller(mass, *, k_p=6.0, k_v=4.0, k_i=0.0, k_R=2.0, k_omega=0.5, g=9.81):
+def pd_controller(mass, *, k_p=6.0, k_v=4.0, k_i=0.0, k_R=2.0, k_omega=0.5, g=9.81, fns=None):
     """The PD + gravity compensation as a ControllerSpec (its state: ∫e, m·s)."""
     return ControllerSpec(
-        FUNCTIONS,
+        fns or FUNCTIONS,
         params=[k_p, k_v, k_i, k_R, k_omega, mass, g],
         state_names=("ix", "iy", "iz"),
         gravity_mass=mass,
@@ -132,9 +147,18 @@ def main(argv=None):
     print(f"PD+g, one vehicle: {res.reason()}; final position error "
           f"{s['final_position_error_m']:.2e} m; energy-balance residual "
           f"{s['energy_balance_residual_J']:.2e} J")  # fmt: skip
-    check(res.ok and s["final_position_error_m"] < 1e-3, "the PD+g run converges")
-    check(s["energy_balance_residual_J"] < 1e-6, "its energy balance closes")
+    # from (0.5, -0.3, 0.2) m the PD leaves 1.40e-11 m after 20 s, and the balance
+    # closes to RKMK4's truncation error, 9.22e-11 J: both as printed (and quoted in
+    # the README), to their last digit (deterministic: no noise in this run)
+    check(res.ok and abs(s["final_position_error_m"] - 1.40e-11) <= 0.005e-11,
+          "the PD+g run converges (1.40e-11 m)")  # fmt: skip
+    check(abs(s["energy_balance_residual_J"] - 9.22e-11) <= 0.005e-11,
+          "its energy balance closes (9.22e-11 J)")  # fmt: skip
     res.save(a.out)
+
+    # 1b. the balance sees a law that its energy does not describe
+    bad = Simulator(v, pd_controller(v.mass, fns=WRONG)).run(20.0, H0=H0).summary()
+    bad = bad["energy_balance_residual_J"]
 
     # 2. with the integrator on: the controller's state is logged as columns
     res_i = Simulator(v, pd_controller(v.mass, k_i=1.0)).run(20.0, H0=H0)
@@ -142,6 +166,13 @@ def main(argv=None):
     check("ctrl_ix" in cols, "the controller state is logged")
     ie = [cols[f"ctrl_i{a}"][-1] for a in "xyz"]
     print(f"PD+g with k_i = 1: final ∫e = ({ie[0]:.4f}, {ie[1]:.4f}, {ie[2]:.4f}) m·s")
+    want = (0.0088, -0.0052, 0.0035)  # what the README quotes, to its 4 decimals
+    check(all(abs(g - w) <= 5e-5 for g, w in zip(ie, want)), "∫e as the README says")
+    unseen = res_i.summary()["energy_balance_residual_J"]
+    print(f"energy-balance residual, a wrong V (twice k_p): {bad:.2f} J; "
+          f"k_i = 1 (power V does not account for): {unseen:.2f} J")  # fmt: skip
+    check(abs(bad - 1.14) <= 0.005, "twice the position spring in V: 1.14 J residual")
+    check(abs(unseen - 0.25) <= 0.005, "the integrator's unaccounted power: 0.25 J residual")
 
     # 3. N vehicles, next to the built-in EB-PBC
     ebpbc = EBPBC(K_t=[12, 12, 12], K_o=[0.8, 0.7, 0.5], K_d=[0.3] * 3 + [2.5] * 3, mass=v.mass)

@@ -143,6 +143,10 @@ def main(argv=None) -> int:
     )
     paper = table[table["K_t [N/m]"] == 12.0].iloc[0]
     check(paper["outcome"] == "holds", "the paper's gain holds the wall")
+    # the README: "stable at K_t = 12 N/m (10.2 N demanded) and lost at 15 N/m (12.75 N)"
+    stiff = table[table["K_t [N/m]"] == 15.0].iloc[0]
+    check(stiff["outcome"].startswith("lost") and abs(stiff["demanded [N]"] - 12.75) < 1e-9,
+          "K_t = 15 N/m (12.75 N demanded) loses the wall")  # fmt: skip
     return 0
 
 

@@ -8,7 +8,8 @@ status 0 and write something there.  The examples check their own claims
 whatever Python's flags, so exit 0 means those held too; each also runs under
 ``python -O`` (which strips ``assert``) to keep it so.  Each takes a few seconds once
 numba's kernels are in the on-disk cache; the timeout allows for compiling
-them first.
+them first.  Where the README quotes an example's output (QUOTED), the example
+must print it, digit for digit (timings apart).
 """
 
 import os
@@ -24,6 +25,21 @@ EXAMPLES = sorted(
     if not p.name.startswith("_")
 )
 TIMEOUT_S = 300
+README = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+#: examples whose output the README quotes: the text just before the quoted block.
+#: Every line of the block must be in what the example prints, except the ones that
+#: time it (throughput, the version line above it), which vary from run to run.
+QUOTED = {
+    "compiled_controller": "Running the example (`python examples/compiled_controller.py",
+    "gym_policies": "`examples/gym_policies.py` runs it",
+}
+
+
+def _quoted_block(after: str) -> list[str]:
+    i = README.index("```", README.index(after))
+    start = README.index("\n", i) + 1
+    lines = README[start : README.index("```", start)].strip("\n").splitlines()
+    return [x for x in lines if "steps/s" not in x and not x.startswith("phuav 0.")]
 
 
 def test_there_are_examples():
@@ -52,3 +68,9 @@ def test_example_runs(script, tmp_path, optimize):
         f"--- stdout ---\n{proc.stdout[-4000:]}\n--- stderr ---\n{proc.stderr[-4000:]}"
     )
     assert any(tmp_path.iterdir()), f"{script.name} wrote nothing into --out"
+    if script.stem in QUOTED:  # the README shows what it prints: digit for digit
+        printed = proc.stdout.splitlines()
+        for line in _quoted_block(QUOTED[script.stem]):
+            assert line in printed, f"the README quotes {line!r}; {script.name} printed:\n" + (
+                proc.stdout
+            )

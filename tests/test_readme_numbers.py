@@ -2,8 +2,11 @@
 tables of "Passivity at the actuator limits" (the failing cases with and without
 the tank and the priority allocation, wall-push-stiff, the stronger wind over
 seeds 0-11, the contact loss), to the precision it quotes (issue [4b/6] item 2):
-the runs are seeded, so the numbers are the README's or the README is out of date.  Each value is checked to within half a
-unit of its last printed digit; the paper-versus-simulation rows as printed.
+the runs are seeded, so the numbers are the README's or the README is out of
+date; and the rest of the README's results (the experiments' paragraphs, the log's
+size, the animation's speed, the Python API block, `phuav limits`, the idle-thrust
+choices, the tank's notes).  Each value is checked to within half a unit of its
+last printed digit; the paper-versus-simulation rows as printed.
 
 The references are the README's own text (copied here, not computed); if a
 change of the model moves one of them, update both, and say why in the commit.
@@ -12,6 +15,7 @@ change of the model moves one of them, update both, and say why in the commit.
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import phuav
@@ -289,3 +293,124 @@ def test_the_contact_loss_table():
             "| 4.33 J (½ · 12 · 0.85²) | 10.1 N (saturated) | 1.04 m/s | 0.93 J | 0.867 m |",
             "1.4e-8 J, 1.9e-8 J without the tank", "stops 0.70 m into the wall, at 8.3 N",
             "differs by 9 % in speed", "(to 3.0 J within 2 s)")  # fmt: skip
+
+
+# ---------------------------------------------------------------- the rest of the README
+def _block(after: str, fence: str = "```") -> str:
+    """The README's code block that follows the text ``after``."""
+    i = README.index(after)
+    start = README.index(fence, i)
+    start = README.index("\n", start) + 1
+    return README[start : README.index("```", start)]
+
+
+def test_the_experiments_described_in_words(wall, tilt):
+    """The paragraphs under the two experiments' printouts."""
+    d = wall.to_pandas()
+    plateau = d[d.t > 120]
+    yaw, pitch, roll = plateau[["yaw", "pitch", "roll"]].mean()  # the log is in degrees
+    _to_digits(yaw, "-8")
+    _to_digits(pitch, "5")
+    _to_digits(roll, "-2")
+    m = plateau.force_normal.mean()
+    _to_digits(m, "10.1")
+    _to_digits(d[d.force_normal >= 0.99 * m].t.iloc[0], "115")  # where the plateau starts
+    _to_digits(100.0 * (m / 9.62 - 1.0), "5")  # above the static limit (9.62 N: limits)
+    _to_digits(plateau.pwm_2.mean(), "22.5")  # the other member of the pair 2/5
+    _quoted("plateaus at 10.1 N from t ≈ 115 s", "(yaw ≈ −8°, pitch ≈ +5°, roll ≈ −2°)",
+            "static limit by 5 %", "rotor 2 recovers to ≈ 22.5 %")  # fmt: skip
+    e = tilt.to_pandas()
+    _to_digits(e[(e.sat_low_1 > 0) | (e.sat_low_4 > 0)].t.iloc[0], "143")  # first touch
+    both = ((e.sat_low_1 > 0) & (e.sat_low_4 > 0)).to_numpy()
+    edges = np.flatnonzero(np.diff(both.astype(int)))  # the longest stretch of both at zero
+    runs = [(e.t.iloc[b + 1], e.t.iloc[a + 1]) for a, b in zip(edges[1::2], edges[::2])]
+    start, end = max(runs, key=lambda r: r[1] - r[0])
+    _to_digits(start, "147")
+    _to_digits(end, "159")
+    h = e[e.t >= 130]
+    drift = np.hypot(h.x - h.x_d, h.y - h.y_d).to_numpy()
+    _to_digits(100.0 * drift.max(), "39")
+    _to_digits(h.t.iloc[int(np.argmax(drift))], "156")
+    _to_digits(e[e.t > end + 1][["pwm_1", "pwm_4"]].max().max(), "7")  # the chatter after
+    _quoted("first touch zero at t ≈ 143 s and stay there from 147 s to 159 s",
+            "39 cm off its position (largest at t = 156 s)", "between 0 and ≈ 7 %")  # fmt: skip
+
+
+def test_the_log_files(wall, tilt, tmp_path):
+    """ "about 85 columns ...; about 23 MB (wall-push) and 28 MB (tilted-hover)"."""
+    for res, mb, name in ((wall, "23", "w"), (tilt, "28", "t")):
+        assert len(res.to_pandas().columns) == 85
+        path = res.save(tmp_path / name) / "log.csv"
+        _to_digits(path.stat().st_size / 1e6, mb)
+    _quoted("about 85 columns", "about 23 MB (wall-push) and 28 MB (tilted-hover)")
+
+
+def test_the_animation_plays_a_160_s_run_at_the_quoted_speed():
+    """ "played at 10.7× real time": a 160 s run in 15 s (300 frames at 20 fps)."""
+    from phuav.app.animation import _frames
+
+    frames, speed = _frames(np.arange(16001) * 0.01, 20, None, 300)
+    _to_digits(speed, "10.7")
+    _to_digits(len(frames) / 20, "15")
+    _quoted('played at 10.7× real time": a 160 s run in\n15 s')
+
+
+def test_the_python_api_example(tmp_path, monkeypatch):
+    """The README's Python API block runs as written and prints what its comments say."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    code = _block("## Python API", "```python")
+    ns = {}
+    exec(compile(code, "README.md", "exec"), ns)  # noqa: S102 - the README's own code
+    assert ns["res"].reason() == "finished at t = 20.000 s"
+    _to_digits(ns["res"].summary()["settling_time_s"], "17.62")
+    assert "# finished at t = 20.000 s" in code and "# 17.62" in code
+    assert (tmp_path / "out" / "my-run" / "log.csv").exists()
+
+
+def test_the_limits_printout(capsys):
+    """`phuav limits` prints exactly the README's block (every limit, to its digits)."""
+    from phuav.app.cli import main
+
+    assert main(["limits"]) == 0
+    block = _block("## `phuav limits`")
+    assert block.startswith("$ phuav limits\n")
+    assert capsys.readouterr().out.strip() == block.removeprefix("$ phuav limits\n").strip()
+
+
+def test_the_idle_thrust_choices():
+    """ "0.4899 N gives 25.00° exactly but a 9.27 N push, 0.2003 N gives 10.00 N but
+    26.89°, 0 N (ideal rotors) gives 28.2° and 10.5 N ... roll limit 25.9° (+3.7 %),
+    static push limit 9.62 N (−3.8 %)"."""
+    from phuav.control import limits as L
+
+    fit = L.fit_idle_thrust()
+    _to_digits(fit.thrust_min, "0.3496")
+    cases = [(fit.thrust_min_roll_exact, "25.00", "9.27"),
+             (fit.thrust_min_push_exact, "26.89", "10.00"), (0.0, "28.2", "10.5")]  # fmt: skip
+    for idle, roll, push in cases:
+        v = phuav.Hexarotor.betax(thrust_min=idle)
+        _to_digits(L.max_hover_roll(v).degrees, roll)
+        _to_digits(L.max_push_force(v).value, push)
+    _to_digits(fit.thrust_min_roll_exact, "0.4899")
+    _to_digits(fit.thrust_min_push_exact, "0.2003")
+    _to_digits(100.0 * (fit.max_roll_deg / 25.0 - 1.0), "3.7")
+    _to_digits(100.0 * (fit.max_push / 10.0 - 1.0), "-3.8")
+    _quoted("Idle thrust 0.3496 N", "0.4899 N gives 25.00° exactly but a 9.27 N\n  push",
+            "0.2003 N gives 10.00 N but 26.89°, 0 N (ideal rotors) gives 28.2° and\n  10.5 N",
+            "25.9° (+3.7 %), static push limit 9.62 N (−3.8 %)")  # fmt: skip
+
+
+def test_the_numbers_of_the_tank_notes():
+    """β's mean at 30 ms; the spring energy at the force limit for K_t = 50; the wall's
+    damping ratio at 1 mm; a push of 12.75 N at K_t = 15 (examples/parameter_sweep.py
+    checks that it is lost)."""
+    res = _sim("wall-push", "sensing.latency=0.03", *BOTH)
+    _to_digits(res.to_pandas().ctrl_beta.mean(), "0.45")
+    _to_digits(0.5 * 9.62**2 / 50.0, "0.9")
+    sc = phuav.scenario("wall-push")
+    k, c, m = sc.environment.wall.stiffness, sc.environment.wall.damping, sc.vehicle.mass
+    _to_digits(c * 1e-3 / (2.0 * np.sqrt(k * m)), "0.4")  # c d against 2 √(k m), d = 1 mm
+    _to_digits(15.0 * 0.85, "12.75")
+    _quoted("(to 0.45 of K_d on average at 30 ms)", "(½ F²/K ≈ 0.9 J)",
+            "≈ 0.4 of critical damping at 1 mm", "lost at 15 N/m (12.75 N)")  # fmt: skip

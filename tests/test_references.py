@@ -229,6 +229,24 @@ def test_the_energy_terms_with_a_nondiagonal_K_d_and_a_controller_mass_not_the_v
     assert np.abs(bal).max() < 1e-8, np.abs(bal).max()
 
 
+def test_the_damping_power_is_the_full_quadratic_form():
+    """Tᵀ K_d T (51) with a K_d that couples every pair of axes, against numpy's
+    einsum, batched: a damping power that kept only K_d's diagonal would differ by
+    O(1) W.  Round-off of 36 products of O(10) numbers: ~1e-14 W relative; the
+    bound is 1e-12 relative."""
+    rng = np.random.default_rng(7)
+    A = rng.normal(0, 0.4, (6, 6))
+    K_d = np.diag([3.6, 3.5, 2.1, 7.0, 7.0, 7.0]) + 0.5 * (A + A.T)
+    assert np.all(np.linalg.eigvalsh(K_d) > 0)
+    ctrl = phuav.EBPBC(K_t=[12, 12, 12], K_o=[0.9, 0.7, 0.5], K_d=K_d, mass=1.73)
+    T = rng.normal(0, 1.5, (50, 6))
+    want = np.einsum("ki,ij,kj->k", T, K_d, T)
+    got = ctrl.dissipation(T)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=0)
+    diag_only = np.einsum("ki,i,ki->k", T, np.diag(K_d), T)
+    assert np.abs(diag_only - want).max() > 1.0  # the test can tell the two apart
+
+
 @pytest.mark.parametrize("start", ["rotated", "level"])
 def test_the_settling_time_is_the_documented_definition(start):
     """From the full log: the last time the centre of stiffness was more than

@@ -7,9 +7,17 @@ that should see it.  A mutant the tests fail on is *killed*; one they pass is a
 equivalent (then its entry says why, and it is not counted).
 
     python tools/mutate.py               # every mutation (~1 min each: numba recompiles)
-    python tools/mutate.py --quick       # the first five
+    python tools/mutate.py --quick       # five, one per area, each on one fast test (CI)
     python tools/mutate.py --only drag_sign,motor_tau
     python tools/mutate.py --list
+
+The short form (``--quick``, run by ``tests/test_mutate.py`` in CI) takes the
+five entries named in ``QUICK``, one each in the allocation, the controller,
+the rigid body, the environment and the energy account, and runs for each only
+its ``quick`` test: one test that kills it without compiling the closed loop
+(a mutant's copy starts with an empty numba cache, and the loop's cold compile
+is ~30 s), so the five and their control take ~30 s instead of ~6 min.  The
+full form runs each mutant's whole test files.
 
 Each ``old`` text must occur exactly once in its file: when the code moves,
 the tool says which entry to update rather than testing nothing.  The copy
@@ -45,13 +53,15 @@ class Mutation:
     what: str
     tests: tuple[str, ...] = (REFS,)
     equivalent: str = ""  # why the change cannot be seen, if it cannot
+    quick: str = ""  # one test that kills it fast (no closed-loop compile): --quick
 
 
 M = Mutation
 MUTATIONS = [
     # --------------------------------------------------------- the vehicle
     M("spin_reversed", "model/vehicle.py", "self.drag_ratio * self.spin * u",
-      "-self.drag_ratio * self.spin * u", "every rotor's spin reversed (drag torque sign)"),
+      "-self.drag_ratio * self.spin * u", "every rotor's spin reversed (drag torque sign)",
+      quick=f"{REFS}::test_the_betax_allocation_matrix_written_from_the_geometry"),
     M("arm_cross_swapped", "model/vehicle.py", "np.cross(xi, u) + self.drag_ratio",
       "np.cross(u, xi) + self.drag_ratio", "ξ × u written u × ξ in the allocation (12)"),
     M("clip_upper_removed", "model/vehicle.py", "lam[k] = min(max(s, lo), hi)",
@@ -71,7 +81,8 @@ MUTATIONS = [
     M("gyroscopic_dropped", "model/dynamics.py",
       "Pdot[0] = pw1 * w2 - pw2 * w1 + pv1 * v2 - pv2 * v1 + W[0]",
       "Pdot[0] = pv1 * v2 - pv2 * v1 + W[0]", "the gyroscopic term of Ṗ_ω,x dropped",
-      ("tests/test_dynamics.py",)),
+      ("tests/test_dynamics.py",),
+      quick="tests/test_dynamics.py::test_momentum_rhs_matches_euler_equations"),
     M("coriolis_index", "model/dynamics.py", "Pdot[4] = pv2 * w0 - pv0 * w2 + W[4]",
       "Pdot[4] = pv2 * w0 - pv0 * w1 + W[4]", "a swapped index in (P_v)× ω",
       ("tests/test_dynamics.py",)),
@@ -88,7 +99,8 @@ MUTATIONS = [
     M("damping_power_diag", "control/ebpbc.py",
       "s += T[i] * c[C.K_d + 6 * i + j] * T[j]",
       "s += T[i] * c[C.K_d + 6 * i + j] * T[j] * (i == j)",
-      "the damping power keeps only the diagonal of K_d", (REFS,)),
+      "the damping power keeps only the diagonal of K_d", (REFS,),
+      quick=f"{REFS}::test_the_damping_power_is_the_full_quadratic_form"),
     M("gravity_comp_row", "control/ebpbc.py", "gD[2] = H_ID[2, 2] * mg",
       "gD[2] = H_ID[1, 2] * mg", "gravity compensation reads the wrong row of R^I_D",
       ("tests/test_controller.py",)),
@@ -99,13 +111,15 @@ MUTATIONS = [
       "W[0] = t0 + 0.5 * (A[2, 1] - A[1, 2])", "the sign of τ_t2 (45), x row",
       ("tests/test_controller.py",)),
     M("orient_torque_sign", "control/ebpbc.py", "t1 = -(A[0, 2] - A[2, 0])",
-      "t1 = (A[0, 2] - A[2, 0])", "the sign of τ_o (42), y row", ("tests/test_controller.py",)),
+      "t1 = (A[0, 2] - A[2, 0])", "the sign of τ_o (42), y row", ("tests/test_controller.py",),
+      quick="tests/test_controller.py::test_wrench_is_minus_gradient_of_potential"),
     # --------------------------------------------------------- environment
     M("friction_halved", "model/environment.py",
       "mu = env[E.mu] * Fn / math.sqrt(vt2n + eps * eps)",
       "mu = 0.5 * env[E.mu] * Fn / math.sqrt(vt2n + eps * eps)", "wall friction halved"),
     M("hc_damping_dropped", "model/environment.py", "Fn = d * (k + env[E.c] * ddot)",
-      "Fn = d * k", "the Hunt–Crossley damping dropped"),
+      "Fn = d * k", "the Hunt–Crossley damping dropped",
+      quick=f"{REFS}::test_the_wall_force_is_hunt_crossley"),
     M("hc_pulls", "model/environment.py", "            if Fn < 0.0:\n                Fn = 0.0",
       "            if Fn < -1e9:\n                Fn = 0.0", "the wall may pull (no max(0, ·))"),
     M("drag_quadratic_sign", "model/environment.py",
@@ -142,6 +156,10 @@ MUTATIONS = [
       "the settling attitude tolerance 10x looser"),
 ]  # fmt: skip
 
+#: the short form: one mutation per area, each with a test that needs no loop compile
+QUICK = ("spin_reversed", "orient_torque_sign", "gyroscopic_dropped", "hc_damping_dropped",
+         "damping_power_diag")  # fmt: skip
+
 
 def _source(tree: Path, m: Mutation) -> str:
     """The text of the file ``m`` mutates in ``tree``, checked to hold ``m.old`` once."""
@@ -160,9 +178,9 @@ def _apply(tree: Path, m: Mutation) -> None:
     (tree / "src" / "phuav" / m.path).write_text(text.replace(m.old, m.new))
 
 
-def _run(m: Mutation | None, python: str, timeout: float, tests=None) -> tuple[str, float, str]:
+def _run(m: Mutation | None, python: str, timeout: float, tests=None, quick=False):
     """(verdict, seconds, last line of pytest) of one mutant (None: the code as
-    it is, whose tests must pass: the control)."""
+    it is, whose tests must pass: the control); ``quick``: its ``quick`` test only."""
     t0 = time.perf_counter()
     name = m.name if m is not None else "control"
     with tempfile.TemporaryDirectory(prefix=f"phuav-mutant-{name}-") as tmp:
@@ -176,7 +194,7 @@ def _run(m: Mutation | None, python: str, timeout: float, tests=None) -> tuple[s
             _apply(tree, m)
         env = dict(os.environ, PYTHONPATH=str(tree / "src"), NUMBA_CACHE_DIR=str(tree / "cache"),
                    MPLBACKEND="Agg", PYTHONDONTWRITEBYTECODE="1")  # fmt: skip
-        files = tests if m is None else m.tests
+        files = tests if m is None else (m.tests if not quick else (m.quick,))
         cmd = [python, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *files]
         try:
             p = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True,
@@ -196,12 +214,15 @@ def _run(m: Mutation | None, python: str, timeout: float, tests=None) -> tuple[s
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="the first five mutations only")
+    ap.add_argument("--quick", action="store_true",
+                    help="the five of QUICK, each on its one fast test (what CI runs)")  # fmt: skip
     ap.add_argument("--only", default="", help="comma-separated mutation names")
     ap.add_argument("--list", action="store_true", help="list the mutations and exit")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per mutant")
     a = ap.parse_args(argv)
-    chosen = MUTATIONS[:5] if a.quick else MUTATIONS
+    chosen = [m for m in MUTATIONS if m.name in QUICK] if a.quick else MUTATIONS
+    if a.quick and ({m.name for m in chosen} != set(QUICK) or not all(m.quick for m in chosen)):
+        raise SystemExit("QUICK names a mutation that is not in MUTATIONS or has no quick test")
     if a.only:
         names = set(a.only.split(","))
         unknown = names - {m.name for m in MUTATIONS}
@@ -214,7 +235,7 @@ def main(argv=None) -> int:
         return 0
     for m in chosen:  # every entry still matches the code, before anything runs
         _source(ROOT, m)
-    files = sorted({t for m in chosen for t in m.tests})
+    files = sorted({t for m in chosen for t in ((m.quick,) if a.quick else m.tests)})
     verdict, dt, last = _run(None, sys.executable, a.timeout, files)
     if verdict != "survived":  # the copy itself must pass, or every mutant looks killed
         raise SystemExit(f"the unmutated copy fails its tests ({last}); fix that first")
@@ -222,7 +243,7 @@ def main(argv=None) -> int:
     print(f"{len(chosen)} mutations; each runs its tests on a fresh copy (numba compiles)")
     killed, survivors, equivalent, errors = 0, [], [], []
     for k, m in enumerate(chosen, 1):
-        verdict, dt, last = _run(m, sys.executable, a.timeout)
+        verdict, dt, last = _run(m, sys.executable, a.timeout, quick=a.quick)
         print(f"[{k:2d}/{len(chosen)}] {m.name:22s} {verdict:9s} {dt:5.0f} s  {m.what}"
               + (f"  (by {last})" if verdict.startswith("killed") else ""), flush=True)  # fmt: skip
         if verdict.startswith("killed"):
