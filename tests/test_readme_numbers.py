@@ -71,6 +71,10 @@ def test_the_wall_push_numbers(wall):
             "1.18e-08 J (2.7e-09 of max H_cl)", "not settled after the last set-point move",
             "10.11 N mean from t =", "rotor 5 for 39.8 s (of", "9.62 N (static")  # fmt: skip
     rows = _rows(wall)
+    assert rows["normal force from the momentum observer, no sensor (phuav's addition)"] == (
+        "RMS error 0.096 N from t = 120 s (mean -0.001 N); lag on the ramp 0.20 s (1/K_O = 0.20 s)"
+    )
+    _quoted("RMS error 0.096 N from", "lag on the ramp", "0.20 s (1/K_O = 0.20 s)")
     assert rows["normal force at the plateau"] == (
         "10.11 N mean from t = 120 s (peak 10.26 N, sensor peak 10.28 N)"
     )
@@ -206,7 +210,8 @@ def test_the_wall_push_stiff_numbers():
     paragraph under the table."""
     res = _sim("wall-push-stiff")
     same = _sim("wall-push", K20, *BOTH)
-    assert res.to_pandas().equals(same.to_pandas())
+    d_same = same.to_pandas()  # wall-push runs the wrench observer, which only adds columns
+    assert res.to_pandas().equals(d_same.drop(columns=[c for c in d_same if "W_est" in c]))
     s, d = res.summary(), res.to_pandas()
     _to_digits(d[d.t > 140].force_normal.mean(), "11.5")
     _to_digits(s["max_force_normal_N"], "13.0")
@@ -337,12 +342,14 @@ def test_the_experiments_described_in_words(wall, tilt):
 
 
 def test_the_log_files(wall, tilt, tmp_path):
-    """ "about 85 columns ...; about 23 MB (wall-push) and 28 MB (tilted-hover)"."""
-    for res, mb, name in ((wall, "23", "w"), (tilt, "28", "t")):
-        assert len(res.to_pandas().columns) == 85
+    """ "about 85 columns ...; 91 in wall-push ...; about 25 MB (wall-push) and 28 MB
+    (tilted-hover)"."""
+    for res, mb, name, ncol in ((wall, "25", "w", 91), (tilt, "28", "t", 85)):
+        assert len(res.to_pandas().columns) == ncol
         path = res.save(tmp_path / name) / "log.csv"
         _to_digits(path.stat().st_size / 1e6, mb)
-    _quoted("about 85 columns", "about 23 MB (wall-push) and 28 MB (tilted-hover)")
+    _quoted("about 85 columns", "91 in wall-push, whose wrench observer adds `W_est_*`",
+            "about 25 MB (wall-push) and 28 MB (tilted-hover)")  # fmt: skip
 
 
 def test_the_animation_plays_a_160_s_run_at_the_quoted_speed():

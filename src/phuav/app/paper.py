@@ -112,6 +112,21 @@ def _convergence(df, res, sc, c):
     )
 
 
+def _observer_force(df, res, sc, c):
+    from phuav.sim.results import observer_metrics
+
+    o = sc.sensing.observer
+    if not o.enabled:
+        return "no observer in this run (sensing.observer.enabled = false)"
+    m = observer_metrics(res, sc.environment.wall.normal, c.after)
+    gain = o.gain if isinstance(o.gain, float) else max(o.gain[3:])
+    return (
+        f"RMS error {m['rms_error_N']:.3f} N from t = {c.after:.0f} s "
+        f"(mean {m['mean_error_N']:+.3f} N); lag on the ramp {m['ramp_lag_s']:.2f} s "
+        f"(1/K_O = {1.0 / gain:.2f} s)"
+    )
+
+
 def _stable(df, res, sc, c):
     return ("yes: " if res.ok else "NO: ") + res.reason()
 
@@ -127,6 +142,7 @@ METRICS = {
     "hcl_rise": _hcl_rise,
     "convergence": _convergence,
     "stable": _stable,
+    "observer_force": _observer_force,
 }
 
 

@@ -216,12 +216,30 @@ class EnvironmentCfg(_Model):
     wind: WindCfg | None = None
 
 
+class ObserverCfg(_Model):
+    """The external-wrench observer (docs/model.md §5).
+
+    Default gain 5 1/s: a time constant of ~0.2 s, and with the experiments'
+    1 cm/s velocity noise ~0.09 N of force noise (K_O m σ_v): fast enough to
+    follow the wall-push ramp, quiet enough for a force loop.
+    """
+
+    enabled: Bool = Field(False, description="run the momentum observer, log W_est_*")
+    gain: Num | Annotated[list[Num], Field(min_length=6, max_length=6)] = Field(
+        5.0, description="1/s, K_O: one number, or six (τ_x, τ_y, τ_z, f_x, f_y, f_z)"
+    )
+    as_sensed: Bool = Field(
+        False, description="the controller's sensed wrench is the estimate (no F/T sensor)"
+    )
+
+
 class SensingCfg(_Model):
     position_noise: Num = Field(0.0, ge=0, description="m")
     attitude_noise: Num = Field(0.0, ge=0, description="rad")
     gyro_noise: Num = Field(0.0, ge=0, description="rad/s")
     velocity_noise: Num = Field(0.0, ge=0, description="m/s")
     latency: Num = Field(0.0, ge=0, le=MAX_LATENCY, description="s")
+    observer: ObserverCfg = Field(default_factory=ObserverCfg)
 
 
 class TimingCfg(_Model):
@@ -585,13 +603,22 @@ def build_vehicle(sc: Scenario, com_offset=None):
     )
 
 
+def _sensing(s: SensingCfg):
+    """model.sensing.Sensing from its table, with its observer when enabled."""
+    from phuav.model.sensing import Sensing, WrenchObserver
+
+    o = s.observer
+    obs = WrenchObserver(gain=o.gain, as_sensed=o.as_sensed) if o.enabled else None
+    return Sensing(**s.model_dump(exclude={"observer"}), observer=obs)
+
+
 def build(sc: Scenario):
     """Turn a scenario into (Simulator, H0, T0) ready to run."""
     from phuav.control.ebpbc import EBPBC
     from phuav.lie import se3
     from phuav.model.environment import Environment, ForceSensor, Wall, Wind
     from phuav.model.reference import Schedule
-    from phuav.model.sensing import Sensing, Timing
+    from phuav.model.sensing import Timing
     from phuav.sim.simulator import Simulator
 
     v = sc.vehicle
@@ -649,7 +676,7 @@ def build(sc: Scenario):
         reference=ref,
         environment=env,
         timing=Timing(**sc.timing.model_dump()),
-        sensing=Sensing(**sc.sensing.model_dump()),
+        sensing=_sensing(sc.sensing),
         ideal=sc.ideal,
         seed=sc.seed,
         allocation_model=nominal,

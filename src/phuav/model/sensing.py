@@ -7,10 +7,15 @@ ago (rounded to whole controller ticks), with white
 noise: position ``+ N(0, σ_p²)``, attitude ``R exp(N(0, σ_R²))~``, angular
 rate ``+ N(0, σ_ω²)`` (the gyro), linear velocity ``+ N(0, σ_v²)``
 (mocap differentiation fused with the accelerometer).  All zero is ideal.
+
+:class:`WrenchObserver` estimates the external wrench from that estimate and the
+commanded rotor wrench (the momentum observer of docs/model.md §5): force
+without a force sensor.
 """
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,14 +23,18 @@ import numpy as np
 from phuav._jit import core, local
 from phuav._layout import Layout
 from phuav.lie.se3 import _so3_exp_into
-from phuav.model.checks import nonneg
+from phuav.model.checks import finite, nonneg
 from phuav.model.constants import MAX_LATENCY
+from phuav.model.dynamics import _pdot_into
 
-__all__ = ["Sensing", "Timing"]
+__all__ = ["Sensing", "Timing", "WrenchObserver"]
 
 #: A row of the estimator's ring buffer of past true states.
 PAST = Layout("past_state", [("H", 16, "m", "pose H^I_B"), ("T", 6, "rad/s, m/s", "body twist")])
 B = PAST.idx
+#: The observer's state, one vehicle's views (6 each): P̂ now, P̂ at its start,
+#: the integral I, the estimate r, the model's Ṗ at the last tick.
+Obs = namedtuple("Obs", ["P", "P0", "I", "r", "rate"])
 
 
 @dataclass(frozen=True)
@@ -64,12 +73,53 @@ class Timing:
 
 
 @dataclass(frozen=True)
+class WrenchObserver:
+    """The generalized-momentum observer of the external wrench (docs/model.md §5).
+
+    gain : 1/s, K_O, one number or six (τ_x, τ_y, τ_z, f_x, f_y, f_z): each axis
+        of the estimate follows the true external wrench through a first-order
+        lag of time constant ≈ 1/K_O (exactly −Δ/ln(1 − K_O Δ) at the controller
+        period Δ; K_O Δ must stay below 1).
+    as_sensed : the controller's sensed wrench is the observer's estimate
+        (instead of the wall's F/T sensor, or of nothing when there is none).
+
+    It runs at the controller rate on the estimated pose and twist (their noise
+    and latency included) and the commanded, clipped rotor wrench M λ_cmd, with
+    the vehicle's own mass and inertia as its model; its estimate is logged as
+    ``W_est_*``: the wrench the environment applies to the vehicle, in Ψ_B, at
+    the centre of mass.
+    """
+
+    gain: float | tuple = 5.0
+    as_sensed: bool = False
+
+    def __post_init__(self):
+        g = finite("sensing.observer.gain", self.gain)
+        if g.ndim > 1 or g.size not in (1, 6) or np.any(g <= 0):
+            raise ValueError(
+                f"sensing.observer.gain = {self.gain!r}: give one positive number or six "
+                "(1/s, per axis τ_x … f_z), e.g. 5.0"
+            )
+        object.__setattr__(self, "gain", tuple(float(x) for x in np.broadcast_to(g, (6,))))
+
+    def check_rate(self, control_dt: float) -> None:
+        """K_O Δ < 1: the discrete observer converges without overshoot."""
+        worst = max(self.gain) * control_dt
+        if worst >= 1.0:
+            raise ValueError(
+                f"sensing.observer.gain = {max(self.gain):g} 1/s is too fast for the "
+                f"{control_dt * 1e3:g} ms controller period (K_O Δ = {worst:.2f} ≥ 1): "
+                f"use at most {0.5 / control_dt:g} 1/s"
+            )
+
+
+@dataclass(frozen=True)
 class Sensing:
     """Motion capture and twist estimate as seen by the controller.
 
     position_noise : m; attitude_noise : rad; gyro_noise : rad/s;
     velocity_noise : m/s (standard deviations); latency : s, rounded to whole
-    controller ticks.
+    controller ticks; observer : a :class:`WrenchObserver`, or None (off).
     """
 
     position_noise: float = 0.0
@@ -77,8 +127,14 @@ class Sensing:
     gyro_noise: float = 0.0
     velocity_noise: float = 0.0
     latency: float = 0.0
+    observer: WrenchObserver | None = None
 
     def __post_init__(self):
+        if self.observer is not None and not isinstance(self.observer, WrenchObserver):
+            raise TypeError(
+                f"sensing.observer must be a WrenchObserver or None, not "
+                f"{type(self.observer).__name__}"
+            )
         nonneg("sensing.position_noise", self.position_noise, "m")
         nonneg("sensing.attitude_noise", self.attitude_noise, "rad")
         nonneg("sensing.gyro_noise", self.gyro_noise, "rad/s")
@@ -150,6 +206,31 @@ def _measure_into(k, H, T, buf, delay, sig, slots, nz, Hm, Tm):
     if j >= 0:
         for a in range(3):
             Tm[3 + a] += sig[3] * nz[j, a]
+
+
+@core
+def _observer_begin(first, J, m, T_hat, gain, dt, ob):
+    """The observer's tick (docs/model.md §5): P̂ = I T̂ into ``ob.P``, then
+    I += Δ (Ṗ_model + r) from the last tick and r = K_O (P̂ − P̂_0 − I); at its
+    first tick P̂_0 = P̂ and r = 0.  ``ob`` is the Observer record of views."""
+    for a in range(3):
+        ob.P[a] = J[3 * a] * T_hat[0] + J[3 * a + 1] * T_hat[1] + J[3 * a + 2] * T_hat[2]
+        ob.P[3 + a] = m * T_hat[3 + a]
+    for a in range(6):
+        if first:
+            ob.P0[a] = ob.P[a]
+            ob.I[a] = 0.0
+        else:
+            ob.I[a] += dt * (ob.rate[a] + ob.r[a])
+        ob.r[a] = gain[a] * (ob.P[a] - ob.P0[a] - ob.I[a])
+
+
+@core
+def _observer_end(m, g, H_hat, T_hat, W_cmd, ob):
+    """The model's momentum rate (15)–(16) on the estimate with the commanded
+    rotor wrench, held for the next tick's integral (``H_hat``'s rotation block
+    is the R that _pdot_into reads)."""
+    _pdot_into(m, g, H_hat, ob.P, T_hat, W_cmd, ob.rate)
 
 
 class Estimator:

@@ -59,6 +59,7 @@ VEHICLE = Layout(
         ("Jinv", 9, "1/(kg m^2)", "J⁻¹, row-major"),
         ("r_E", 3, "m", "end-effector tip in Ψ_B"),
         ("m_eff", 1, "kg", "the tip's effective mass for tangential pushes"),
+        ("J", 9, "kg m^2", "J, row-major (the wrench observer's model)"),
     ],
 )
 V = VEHICLE.idx
@@ -458,6 +459,7 @@ def pack_vehicles(vehicles, gravity: float):
         row[VEHICLE.slice("r_E")] = r_E
         # effective mass of the tip for tangential pushes: 1/m + |r_E|²/J_min
         row[V.m_eff] = 1.0 / (1.0 / v.mass + r_E @ r_E / np.linalg.eigvalsh(v.J)[0])
+        row[VEHICLE.slice("J")] = np.asarray(v.J, dtype=float).ravel()
         return row
 
     def rot_rows(v):

@@ -55,7 +55,7 @@ from phuav.model.environment import (
     _sensor_read_into,
     _wall_withdrawn,
 )
-from phuav.model.sensing import _measure_into
+from phuav.model.sensing import Obs, _measure_into, _observer_begin, _observer_end
 from phuav.model.vehicle import AL, _allocate_into, _allocate_priority_into
 from phuav.sim import kernel as K
 from phuav.sim.kernel import HD, Body, Drive, Law, Plant, V
@@ -88,6 +88,9 @@ SETTINGS = Layout(
         ("has_ws", 1, "flag", "the controller gets a sensed wrench"),
         ("allocation", 1, "", "index in model.vehicle.ALLOCATIONS: 0 clip, 1 and 2 priority"),
         ("torque_weight", 1, "", "the priority allocation's w_τ (model.vehicle.torque_weight)"),
+        ("obs", 1, "flag", "the external-wrench observer runs (model.sensing.WrenchObserver)"),
+        ("obs_gain", 6, "1/s", "its gain K_O per axis"),
+        ("obs_ws", 1, "flag", "its estimate is the controller's sensed wrench"),
     ],
 )
 G = SETTINGS.idx
@@ -104,6 +107,11 @@ STATE = Layout(
         ("bal0", 1, "J", "closed-loop balance at t = 0"),
         ("balp0", 1, "J", "physical balance at t = 0"),
         ("k0", 1, "tick", "the tick its run began (0; a Session restarts vehicles)"),
+        ("obs_P", 6, "kg m^2/s, kg m/s", "the observer's momentum P̂ = I T̂"),
+        ("obs_P0", 6, "kg m^2/s, kg m/s", "P̂ at the observer's first tick"),
+        ("obs_I", 6, "N s", "the observer's integral"),
+        ("obs_r", 6, "N m, N", "its estimate of the external wrench, Ψ_B at the CoM"),
+        ("obs_rate", 6, "N m, N", "the model's Ṗ at the last tick"),
     ],
 )
 S = STATE.idx
@@ -147,6 +155,7 @@ LOG = Layout(
         ("ft_meas", 6, "N m, N", "wall sensor reading"),
         ("f_meas", 1, "N", "measured normal force"),
         ("H_p", 1, "J", "the controller's potential V_c"),
+        ("W_est", 6, "N m, N", "the observer's estimate of the external wrench"),
     ],
 )
 LG_ = LOG.idx
@@ -233,6 +242,14 @@ def _withdraw_wall(v, q, Jinv):
                   Jinv, v.contact)  # fmt: skip
 
 
+@inline_core
+def _obs(S_):
+    """The observer's record of views into a STATE row."""
+    return Obs(S_[S.obs_P : S.obs_P + 6], S_[S.obs_P0 : S.obs_P0 + 6],
+               S_[S.obs_I : S.obs_I + 6], S_[S.obs_r : S.obs_r + 6],
+               S_[S.obs_rate : S.obs_rate + 6])  # fmt: skip
+
+
 @core
 def _tick_begin(k, ref, rtw, v, q, fns, gp, nz):
     """First part of tick k of one vehicle (see the module docstring)."""
@@ -287,6 +304,14 @@ def _tick_begin(k, ref, rtw, v, q, fns, gp, nz):
     if gp[G.has_ws] > 0.5:
         _sensed_body_wrench(q.env, S_[S.y : S.y + 6], inp.H, inp.W_s)
         inp.has_ws = 1.0
+    if gp[G.obs] > 0.5:  # the external-wrench observer, on the estimate
+        ob = _obs(S_)
+        _observer_begin(k == 0, veh[V.J : V.J + 9], veh[V.m], inp.T,
+                        gp[G.obs_gain : G.obs_gain + 6], gp[G.dt_c], ob)  # fmt: skip
+        if gp[G.obs_ws] > 0.5:
+            for i in range(6):
+                inp.W_s[i] = ob.r[i]
+            inp.has_ws = 1.0
     # the stage record carries the tick's reference and sensed wrench
     inq = v.inp[1]
     inq.t = inp.t
@@ -353,6 +378,7 @@ def _write_log(slot, v, lg, Hp, i):
         row[LG_.dW + j] = v.Y[Y.dW + j]
         row[LG_.W_act + j] = v.Y[Y.W_act + j]
         row[LG_.ft_meas + j] = v.S[S.y + j]
+        row[LG_.W_est + j] = v.S[S.obs_r + j]
     for j in range(K.ACC_SIZE):
         row[LG_.acc + j] = v.acc[j]
     row[LG_.E_ref] = v.S[S.E_ref]
@@ -392,6 +418,12 @@ def _tick_end(k, i, status, v, q, fns, gp, nz, lg):
             shi[j] = 1.0 if lam_u[j] > alm[j, AL.hi] else 0.0
         for j in range(6):
             dW[j] = 0.0
+    if gp[G.obs] > 0.5:  # the model's Ṗ with the commanded wrench W + ΔW_c = M λ_cmd
+        W_cmd = local(6)
+        for j in range(6):
+            W_cmd[j] = v.W[j] + dW[j]
+        inp = v.inp[0]
+        _observer_end(q.veh[V.m], q.veh[V.g], inp.H, inp.T, W_cmd, _obs(S_))
     wcmd = Yr[YR.w_cmd]
     for j in range(n):
         wcmd[j] = np.sqrt(max(lam[j], 0.0) / q.rot[j, K.R.k_f])

@@ -36,6 +36,7 @@ __all__ = [
     "derive_energies",
     "energy_constants",
     "contact_loss_metrics",
+    "observer_metrics",
     "provenance",
 ]
 
@@ -118,6 +119,9 @@ LOG_COLUMNS = (
     Column("sensor_{axis}", "N m, N",
            "the wall sensor's 6-axis reading: wrench of the tip on the wall at the wall's point, "
            "Ψ_I axes, with its noise, bias and filter", ("tx", "ty", "tz", "fx", "fy", "fz")),
+    Column("W_est_{axis}", "N m, N", "the external-wrench observer's estimate of the wrench the "
+           "environment applies to the vehicle, Ψ_B, at the centre of mass (with an observer)",
+           _W),
     Column("energy", "J", "closed-loop energy H_cl = kinetic + controller potential "
            "+ (m − m̂) g z"),
     Column("H_p", "J", "potential energy of the controller (the EB-PBC's spring H_p (33))"),
@@ -141,23 +145,30 @@ LOG_COLUMNS = (
 )  # fmt: skip
 
 
-def column_names(n_rotors: int, state=(), with_energy: bool = True) -> list[str]:
+def _present(c, with_energy: bool, with_observer: bool) -> bool:
+    """Whether column family ``c`` is in a log: the energy columns need a
+    controller that declares its energy, W_est an observer."""
+    if c.name in ("energy", "H_p", "balance"):
+        return with_energy
+    return with_observer or c.name != "W_est_{axis}"
+
+
+def column_names(n_rotors: int, state=(), with_energy=True, with_observer=False) -> list[str]:
     """The names of the columns of ``log.csv``, in order (see :data:`LOG_COLUMNS`)."""
     out = []
     for c in LOG_COLUMNS:
-        if not with_energy and c.name in ("energy", "H_p", "balance"):
-            continue
-        out.extend(c.names(n_rotors, tuple(state)))
+        if _present(c, with_energy, with_observer):
+            out.extend(c.names(n_rotors, tuple(state)))
     return out
 
 
-def column_units(n_rotors: int, state=(), with_energy: bool = True) -> dict[str, str]:
+def column_units(n_rotors: int, state=(), with_energy=True, with_observer=False) -> dict:
     """Each column's unit, by name."""
     return {
         n: c.unit
         for c in LOG_COLUMNS
+        if _present(c, with_energy, with_observer)
         for n in c.names(n_rotors, tuple(state))
-        if with_energy or c.name not in ("energy", "H_p", "balance")
     }
 
 
@@ -304,6 +315,9 @@ class Result:
         cols["force_measured"] = s["f_meas"][:, i]
         for j, nm in enumerate(["tx", "ty", "tz", "fx", "fy", "fz"]):
             cols[f"sensor_{nm}"] = s["ft_meas"][:, i, j]
+        if "W_est" in s:
+            for j, nm in enumerate(names):
+                cols[f"W_est_{nm}"] = s["W_est"][:, i, j]
         if "H_cl" in s:
             cols["energy"] = s["H_cl"][:, i]
             cols["H_p"] = s["H_p"][:, i]
@@ -322,7 +336,7 @@ class Result:
         if "balance" in s:
             cols["balance"] = s["balance"][:, i]
         cols["balance_phys"] = s["balance_phys"][:, i]
-        declared = column_names(n, self.meta.get("controller_state", ()), "H_cl" in s)
+        declared = column_names(n, self.meta.get("controller_state", ()), "H_cl" in s, "W_est" in s)
         if list(cols) != declared:  # a column added here must be declared in LOG_COLUMNS
             raise RuntimeError(
                 f"log columns differ from LOG_COLUMNS: {sorted(set(cols) ^ set(declared))}"
@@ -332,7 +346,8 @@ class Result:
     def units(self, vehicle: int = 0) -> dict[str, str]:
         """The unit of each column of :meth:`columns` (from :data:`LOG_COLUMNS`)."""
         n = self.series["lam"].shape[-1]
-        return column_units(n, self.meta.get("controller_state", ()), "H_cl" in self.series)
+        s = self.series
+        return column_units(n, self.meta.get("controller_state", ()), "H_cl" in s, "W_est" in s)
 
     def summary(self, vehicle: int = 0) -> dict:
         """Headline numbers of one vehicle's run (see :class:`RunStats`).
@@ -697,6 +712,39 @@ def contact_loss_metrics(result, until, point, normal, r_E, vehicle: int = 0) ->
         "peak_speed_after_m_s": float(speed[after].max()),
         "peak_kinetic_energy_after_J": float(df["E_kin"].to_numpy()[after].max()),
         "overshoot_past_wall_m": float(max(depth[after].max(), 0.0)),
+    }
+
+
+def observer_metrics(result, normal, plateau_from: float, vehicle: int = 0) -> dict:
+    """The external-wrench observer's normal force against the wall's true one.
+
+    The estimate (``W_est``, Ψ_B at the CoM) is rotated to Ψ_I with the logged
+    attitude and projected on the wall's ``normal`` (unit, out of the wall):
+    F̂_n = n · R f̂.  Returns its RMS and mean error (N) for t ≥ ``plateau_from``
+    (the plateau), and its lag behind the true force on the ramp before it (s):
+    the mean error over the ticks of contact (F_n > 1 N) up to 10 s before the
+    plateau, divided by the force's rate there (a linear fit); for a
+    first-order lag tracking a ramp that is its time constant, plus the sensing
+    latency.  Needs a full log of a run with an observer.
+    """
+    s = result.series
+    if "W_est" not in s:
+        raise ValueError("the run has no external-wrench observer (sensing.observer)")
+    t = result.t
+    R = s["H"][:, vehicle, :3, :3]
+    F = s["contact"][:, vehicle, 0]
+    Fn_hat = np.einsum("kab,kb->ka", R, s["W_est"][:, vehicle, 3:]) @ np.asarray(normal)
+    err = Fn_hat - F
+    on = t >= plateau_from
+    ramp = (t < plateau_from - 10.0) & (F > 1.0)
+    if not on.any() or ramp.sum() < 10:
+        raise ValueError(f"the log has no plateau after t = {plateau_from} s or no ramp before")
+    rate = np.polyfit(t[ramp], F[ramp], 1)[0]
+    return {
+        "rms_error_N": float(np.sqrt(np.mean(err[on] ** 2))),
+        "mean_error_N": float(np.mean(err[on])),
+        "ramp_lag_s": float(-np.mean(err[ramp]) / rate),
+        "ramp_rate_N_s": float(rate),
     }
 
 

@@ -464,6 +464,12 @@ class Simulator:
         gp[G.allocation] = ALLOCATIONS.index(self.allocation)
         gp[G.torque_weight] = torque_weight(self.allocation)
         streams.append(fsensor)
+        obs = self.sensing.observer
+        if obs is not None:  # the external-wrench observer (model.sensing.WrenchObserver)
+            obs.check_rate(dt_c)
+            gp[G.obs] = 1.0
+            gp[gs("obs_gain")] = obs.gain
+            gp[G.obs_ws] = obs.as_sensed
 
         # state
         S = np.zeros((N, L.STATE.size))
@@ -520,6 +526,9 @@ class Simulator:
             per_vehicle(self.vehicles, lambda v: v.omega_max),
         )
         Hp = series.pop("H_p")  # the loop's controller potential at each logged tick
+        obs = self.sensing.observer
+        if obs is None:
+            series.pop("W_est")  # no observer: no W_est columns
         cm = r.cm
         H_B_CS = cm[:, L.CTRL_META.slice("H_B_CS")].reshape(N, 4, 4) if r.compiled else None
         return Result.from_series(
@@ -541,6 +550,9 @@ class Simulator:
                 "duration": duration,
                 "controller": self._specs[0].name if r.compiled else type(self.controller).__name__,
                 "controller_state": list(r.state_names),
+                "observer": None
+                if obs is None
+                else {"gain": list(obs.gain), "as_sensed": obs.as_sensed},
             },
         )
 
