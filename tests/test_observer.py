@@ -134,6 +134,13 @@ def test_the_wall_push_runs_it_beside_the_sensor():
     # a ramp of 0.12 N/s is followed with a lag of about the time constant
     assert m["ramp_rate_N_s"] == pytest.approx(0.12, rel=0.02)
     assert 0.15 < m["ramp_lag_s"] < 0.25  # 0.195 s + 10 ms latency − the motors' 18 ms
+    # fig5 draws the estimate beside the sensor and the truth
+    from phuav.app.plotting import plot_fig5
+    from phuav.sim.results import observer_normal_force
+
+    lines = {ln.get_label(): ln for ln in plot_fig5(res).axes[0].get_lines()}
+    est = lines["momentum observer (no sensor)"].get_ydata()
+    np.testing.assert_array_equal(est, observer_normal_force(res, [-1.0, 0.0, 0.0]))
     rows = {r["quantity"]: r["simulation"] for r in res.meta["paper"]["compare"]}
     assert any(q.startswith("normal force from the momentum observer") for q in rows)
     # off, the columns are not there and the other scenarios' logs are unchanged

@@ -27,6 +27,7 @@ TOPICS = {
     "/wrench/desired": "geometry_msgs/msg/WrenchStamped",
     "/wrench/actual": "geometry_msgs/msg/WrenchStamped",
     "/wrench/sensor": "geometry_msgs/msg/WrenchStamped",
+    "/wrench/estimated": "geometry_msgs/msg/WrenchStamped",
     "/rotors": "sensor_msgs/msg/JointState",
     "/pwm": "std_msgs/msg/Float64MultiArray",
     "/force/normal": "std_msgs/msg/Float64",

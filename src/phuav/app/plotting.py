@@ -167,7 +167,8 @@ def _strip_figure(heights):
 
 
 def plot_fig5(result, vehicle: int = 0):
-    """Experiment 1 (Fig. 5): measured normal force (top), commanded PWM (bottom).
+    """Experiment 1 (Fig. 5): measured normal force (top, with the wrench
+    observer's estimate when the run has one), commanded PWM (bottom).
 
     Marked: the static push limit of the run's vehicle (:func:`phuav.control.
     limits.max_push_force`), when the first rotor reaches idle, the end of the
@@ -177,9 +178,15 @@ def plot_fig5(result, vehicle: int = 0):
     fig, (a1, a2, a3) = _strip_figure([2.6, 2.6, 0.8])
     # the sensor (wide, underneath) and the true force (thin, on top): both visible
     a1.plot(df["t"], df["force_measured"], lw=3.0, color="#6baed6", label="F/T sensor (measured)")
+    sc = scenario_of(result)
+    if "W_est" in result.series and sc is not None and sc.environment.wall is not None:
+        from phuav.sim.results import observer_normal_force
+
+        Fn_hat = observer_normal_force(result, sc.environment.wall.normal, vehicle)
+        a1.plot(df["t"], Fn_hat, lw=1.2, color="tab:olive", alpha=0.9,
+                label="momentum observer (no sensor)")  # fmt: skip
     a1.plot(df["t"], df["force_normal"], lw=0.7, color="k", label="contact force (true)")
     a1.set_ylabel("Normal force [N]")
-    sc = scenario_of(result)
     lim = None
     if sc is not None:
         from phuav.control.limits import max_push_force

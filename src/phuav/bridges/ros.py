@@ -19,6 +19,9 @@ topic                  type                             what
 ``/wrench/actual``     geometry_msgs/WrenchStamped      the rotors' wrench, base_link, CoM
 ``/wrench/sensor``     geometry_msgs/WrenchStamped      the wall sensor: the tip's wrench on the
                                                         wall, at the wall's point, frame ``wall``
+``/wrench/estimated``  geometry_msgs/WrenchStamped      the wrench observer's estimate of the
+                                                        environment's wrench on the vehicle,
+                                                        base_link, CoM (runs with an observer)
 ``/rotors``            sensor_msgs/JointState           rotor_1 … rotor_n: velocity = ω (rad/s),
                                                         effort = thrust λ (N), after the motor lag
 ``/pwm``               std_msgs/Float64MultiArray       PWM % of rotors 1 … n (one dimension,
@@ -143,6 +146,10 @@ def write_mcap(df, meta: dict, path, *, every: int = 1) -> Path:
     W_des = df[[f"W_des_{a}" for a in ("tau_x", "tau_y", "tau_z", "f_x", "f_y", "f_z")]].to_numpy()
     W_act = df[[f"W_act_{a}" for a in ("tau_x", "tau_y", "tau_z", "f_x", "f_y", "f_z")]].to_numpy()
     W_sen = df[[f"sensor_{a}" for a in ("tx", "ty", "tz", "fx", "fy", "fz")]].to_numpy()
+    est = "W_est_f_x" in df
+    if est:
+        W_est = df[[f"W_est_{a}" for a in ("tau_x", "tau_y", "tau_z", "f_x", "f_y", "f_z")]]
+        W_est = W_est.to_numpy()
     layout = Layout(dim=[Dim(label="rotor", size=n, stride=n)], data_offset=0)
     e = np.zeros(4)
     e[3] = 1.0  # the identity quaternion (x, y, z, w)
@@ -152,13 +159,16 @@ def write_mcap(df, meta: dict, path, *, every: int = 1) -> Path:
         for topic, mt in (
             ("/tf", TFMsg), ("/tf_static", TFMsg), ("/pose", PoseSt), ("/setpoint", PoseSt),
             ("/twist", TwistSt), ("/wrench/desired", WrenchSt), ("/wrench/actual", WrenchSt),
-            ("/wrench/sensor", WrenchSt), ("/rotors", Joint), ("/pwm", F64A),
+            ("/wrench/sensor", WrenchSt), ("/wrench/estimated", WrenchSt), ("/rotors", Joint),
+            ("/pwm", F64A),
             ("/force/normal", F64), ("/force/measured", F64),
             *((f"/energy/{c}", F64) for c in energy),
         ):  # fmt: skip
             if topic == "/tf_static" and not wall:
                 continue
             if topic.startswith(("/wrench/sensor", "/force/")) and not wall:
+                continue
+            if topic == "/wrench/estimated" and not est:
                 continue
             con[topic] = w.add_connection(topic, mt.__msgtype__, typestore=ts)
 
@@ -185,6 +195,8 @@ def write_mcap(df, meta: dict, path, *, every: int = 1) -> Path:
                                                          angular=v3(w_body[i]))), when)  # fmt: skip
             put("/wrench/desired", WrenchSt(header=hb, wrench=wrench(W_des[i], 0)), when)
             put("/wrench/actual", WrenchSt(header=hb, wrench=wrench(W_act[i], 0)), when)
+            if est:
+                put("/wrench/estimated", WrenchSt(header=hb, wrench=wrench(W_est[i], 0)), when)
             put("/rotors", Joint(header=hb, name=names, position=np.zeros(0),
                                  velocity=omega[i].copy(), effort=lam[i].copy()), when)  # fmt: skip
             put("/pwm", F64A(layout=layout, data=pwm[i].copy()), when)

@@ -37,6 +37,7 @@ __all__ = [
     "energy_constants",
     "contact_loss_metrics",
     "observer_metrics",
+    "observer_normal_force",
     "provenance",
 ]
 
@@ -715,6 +716,17 @@ def contact_loss_metrics(result, until, point, normal, r_E, vehicle: int = 0) ->
     }
 
 
+def observer_normal_force(result, normal, vehicle: int = 0) -> np.ndarray:
+    """The external-wrench observer's normal force F̂_n = n · R f̂ at each logged
+    tick: its force estimate (``W_est``, Ψ_B) rotated to Ψ_I with the logged
+    attitude and projected on a wall's ``normal`` (unit, out of the wall)."""
+    s = result.series
+    if "W_est" not in s:
+        raise ValueError("the run has no external-wrench observer (sensing.observer)")
+    R = s["H"][:, vehicle, :3, :3]
+    return np.einsum("kab,kb->ka", R, s["W_est"][:, vehicle, 3:]) @ np.asarray(normal)
+
+
 def observer_metrics(result, normal, plateau_from: float, vehicle: int = 0) -> dict:
     """The external-wrench observer's normal force against the wall's true one.
 
@@ -727,14 +739,9 @@ def observer_metrics(result, normal, plateau_from: float, vehicle: int = 0) -> d
     first-order lag tracking a ramp that is its time constant, plus the sensing
     latency.  Needs a full log of a run with an observer.
     """
-    s = result.series
-    if "W_est" not in s:
-        raise ValueError("the run has no external-wrench observer (sensing.observer)")
     t = result.t
-    R = s["H"][:, vehicle, :3, :3]
-    F = s["contact"][:, vehicle, 0]
-    Fn_hat = np.einsum("kab,kb->ka", R, s["W_est"][:, vehicle, 3:]) @ np.asarray(normal)
-    err = Fn_hat - F
+    F = result.series["contact"][:, vehicle, 0]
+    err = observer_normal_force(result, normal, vehicle) - F
     on = t >= plateau_from
     ramp = (t < plateau_from - 10.0) & (F > 1.0)
     if not on.any() or ramp.sum() < 10:
