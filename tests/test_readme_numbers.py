@@ -421,3 +421,22 @@ def test_the_numbers_of_the_tank_notes():
     _to_digits(15.0 * 0.85, "12.75")
     _quoted("(to 0.45 of K_d on average at 30 ms)", "(½ F²/K ≈ 0.9 J)",
             "≈ 0.4 of critical damping at 1 mm", "lost at 15 N/m (12.75 N)")  # fmt: skip
+
+
+def test_the_figure_eight_table():
+    from phuav.app.paper import tracking_errors
+
+    rows = []
+    for ff in (True, False):
+        sc = phuav.scenario("figure-eight", {"controller.feedforward": ff})
+        rows.append(tracking_errors(phuav.simulate(sc, quiet_warnings=True).to_pandas(), 2.0))
+    (p1, a1), (p0, a0) = rows
+    _to_digits(1e3 * p1, "9.4")
+    _to_digits(a1, "0.15")
+    _to_digits(1e3 * p0, "345.3")
+    _to_digits(a0, "0.08")
+    _to_digits(7.0 * 0.5 / 12.0, "0.29")
+    _to_digits(1e3 * 0.5 * 0.01 / 2, "2.5")
+    _quoted("| with the feedforward | 9.4 mm | 0.15° |",
+            "| without (the paper's law chasing the set-point) | 345.3 mm | 0.08° |",
+            "`k_d v / k_t` (0.29 m at\n0.5 m/s", "`v Δ/2` (2.5 mm at 0.5 m/s)")  # fmt: skip

@@ -127,6 +127,46 @@ def _observer_force(df, res, sc, c):
     )
 
 
+def tracking_errors(df, after: float) -> tuple[float, float]:
+    """RMS position (m) and attitude (deg) error of Ψ_CS against the reference
+    (the log's x_d … yaw_d, the set-point at each tick) from ``after`` s on,
+    while the reference moves (up to its last change)."""
+    from phuav.lie import se3
+
+    pos = df[["x_cs", "y_cs", "z_cs"]].to_numpy() - df[["x_d", "y_d", "z_d"]].to_numpy()
+    ref = df[["x_d", "y_d", "z_d", "roll_d", "pitch_d", "yaw_d"]].to_numpy()
+    moved = np.flatnonzero(np.any(np.diff(ref, axis=0) != 0.0, axis=1))
+    t = df["t"].to_numpy()
+    end = t[moved[-1] + 1] if len(moved) else t[-1]
+    m = (t >= after) & (t <= end)
+    a = np.radians(df[["roll", "pitch", "yaw"]].to_numpy()[m])
+    ad = np.radians(df[["roll_d", "pitch_d", "yaw_d"]].to_numpy()[m])
+    R = se3.rpy_to_R(a[:, 0], a[:, 1], a[:, 2])
+    Rd = se3.rpy_to_R(ad[:, 0], ad[:, 1], ad[:, 2])
+    ang = np.degrees(np.linalg.norm(se3.so3_log(np.swapaxes(Rd, -1, -2) @ R), axis=-1))
+    return float(np.sqrt(np.mean(np.sum(pos[m] ** 2, axis=1)))), float(np.sqrt(np.mean(ang**2)))
+
+
+def _tracking_text(df, sc, after):
+    e_p, e_a = tracking_errors(df, after)
+    ff = "with" if sc.controller.feedforward else "without"
+    return f"{ff} feedforward: RMS {e_p * 1e3:.1f} mm, {e_a:.2f}° (from t = {after:g} s)"
+
+
+def _tracking(df, res, sc, c):
+    return _tracking_text(df, sc, c.after or 0.0)
+
+
+def _tracking_switched(df, res, sc, c):
+    from phuav.app.api import simulate
+
+    ctrl = sc.controller.model_copy(update={"feedforward": not sc.controller.feedforward})
+    # the second run without its own table (which would run this metric again)
+    paper = sc.paper.model_copy(update={"compare": []})
+    other = sc.model_copy(update={"controller": ctrl, "paper": paper})
+    return _tracking_text(simulate(other, quiet_warnings=True).to_pandas(), other, c.after or 0.0)
+
+
 def _stable(df, res, sc, c):
     return ("yes: " if res.ok else "NO: ") + res.reason()
 
@@ -143,6 +183,8 @@ METRICS = {
     "convergence": _convergence,
     "stable": _stable,
     "observer_force": _observer_force,
+    "tracking": _tracking,
+    "tracking_switched": _tracking_switched,
 }
 
 

@@ -376,7 +376,13 @@ def plot_overview(result, vehicle: int = 0):
     _pwm(ax[3], df, n)
     if "energy" in df:
         ax[4].plot(df["t"], df["energy"], lw=1.2, label="H_cl (stored)")
-    ax[4].plot(df["t"], df["E_damp"], lw=1.0, label="∫ Tᵀ K_d T (dissipated)")
+    ff = "feedforward" in str(result.meta.get("controller", ""))
+    label = (
+        "E_damp: ∫ Tᵀ (K_d T − W_ff) (damping less the feedforward's work)"
+        if ff
+        else ("∫ Tᵀ K_d T (dissipated)")
+    )
+    ax[4].plot(df["t"], df["E_damp"], lw=1.0, label=label)
     ax[4].set_ylabel("Energy [J]")
     ax[4].set_xlabel("Time [s]")
     ax[4].legend(fontsize=8)

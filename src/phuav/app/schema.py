@@ -144,7 +144,21 @@ class ControllerCfg(_Model):
     center_of_stiffness: Literal["body", "tip"] = Field(
         "body", description="'body' for motion control, 'tip' for interaction (Ψ_CS = Ψ_E)"
     )
+    feedforward: Bool = Field(
+        False,
+        description="tracking feedforward from the reference's twist and rate "
+        "(docs/model.md §3.9; model inertia: the vehicle's)",
+    )
     tank: TankCfg = Field(default_factory=TankCfg)
+
+    @model_validator(mode="after")
+    def _no_tank_with_feedforward(self):
+        if self.feedforward and self.tank.enabled:
+            raise ValueError(
+                "controller.feedforward with controller.tank.enabled is not built yet "
+                "(the tank's law is the regulation law); turn one of them off"
+            )
+        return self
 
 
 class InitialCfg(_Model):
@@ -159,6 +173,15 @@ class KeyframeCfg(_Model):
     t: Num = Field(ge=0, description="s")
     position: Vec3 = Field(description="m, desired position of Ψ_CS")
     rpy_deg: Vec3 = Field([0.0, 0.0, 0.0], description="deg, desired ZYX angles")
+    velocity: Vec3 | None = Field(
+        None, description="m/s, the position's rate here (min-jerk only; default: at rest)"
+    )
+    rpy_rate_deg: Vec3 | None = Field(
+        None, description="deg/s, the angles' rates here (min-jerk only; default: at rest)"
+    )
+    acceleration: Vec3 | None = Field(
+        None, description="m/s^2, the position's second rate here (min-jerk only; default: 0)"
+    )
     K_t: list[Num] | None = Field(
         None,
         description="N/m, stiffness from this time on, diagonal (3) or 3x3 (9); "
@@ -170,8 +193,10 @@ class KeyframeCfg(_Model):
 
 
 class ReferenceCfg(_Model):
-    interpolation: Literal["linear", "step"] = Field(
-        "linear", description="between keyframes: 'linear' ramps or 'step' (held until the next)"
+    interpolation: Literal["linear", "step", "min-jerk"] = Field(
+        "linear",
+        description="between keyframes: 'linear' ramps, 'step' (held until the next) or "
+        "'min-jerk' (smooth quintics through the keyframes, with their velocities)",
     )
     keyframes: list[KeyframeCfg] = Field(
         default_factory=lambda: [KeyframeCfg(t=0.0, position=[0.0, 0.0, 0.0])]
@@ -633,6 +658,7 @@ def build(sc: Scenario):
         K_d=_matrix(c.K_d, 6, "K_d", _GAIN_UNITS["K_d"]),
         mass=c.mass if c.mass is not None else veh.mass,
         H_B_CS=H_B_CS,
+        inertia=veh.J if c.feedforward else None,
     )
     ref = Schedule([k.model_dump(exclude={"K_t", "K_o"}) for k in sc.reference.keyframes],
                    sc.reference.interpolation)  # fmt: skip

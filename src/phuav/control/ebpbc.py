@@ -33,7 +33,7 @@ from phuav._jit import core, gufunc, inline_core, local
 from phuav._layout import Layout
 from phuav.control.interface import ControllerSpec, compile_controller, input_arrays
 from phuav.lie import se3
-from phuav.lie.se3 import _AdT_apply, _cross_into, _inv_into, _mul4_into
+from phuav.lie.se3 import _Ad_apply, _ad_apply, _AdT_apply, _cross_into, _inv_into, _mul4_into
 from phuav.model.checks import matrix, require_positive_definite
 from phuav.model.constants import GRAVITY
 
@@ -51,6 +51,8 @@ PARAMS = Layout(
         ("K_d", 36, "N m s/rad, N s/m", "damping injection (40)"),
         ("H_B_CS", 16, "m", "centre of stiffness Ψ_CS in Ψ_B"),
         ("H_CS_B", 16, "m", "its inverse, (H^B_CS)⁻¹ (constant: computed once)"),
+        ("ff", 1, "flag", "tracking feedforward on (docs/model.md §3.9)"),
+        ("J", 9, "kg m^2", "the feedforward's model inertia J (with m̂)"),
     ],
 )
 C = PARAMS.idx
@@ -210,11 +212,57 @@ def _damping_power(c, T):
     return s
 
 
+@core
+def _feedforward_into(c, H, T, HD, TD, dTD, out):
+    """W_ff = K_d T_r + I Ṫ_r − C(P) T_r of the tracking law (docs/model.md §3.9):
+    T_r = Ad_X T_D, Ṫ_r = Ad_X Ṫ_D − ad_T T_r, X = H⁻¹ H_D, P = I T."""
+    Hi = local((4, 4))
+    X = local((4, 4))
+    _inv_into(H, Hi)
+    _mul4_into(Hi, HD, X)
+    Tr = local(6)
+    dTr = local(6)
+    adT = local(6)
+    _Ad_apply(X, TD, Tr)
+    _Ad_apply(X, dTD, dTr)
+    _ad_apply(T, Tr, adT)
+    for i in range(6):
+        dTr[i] -= adT[i]
+    m = c[C.m]
+    Pw = local(3)
+    for i in range(3):
+        Pw[i] = c[C.J + 3 * i] * T[0] + c[C.J + 3 * i + 1] * T[1] + c[C.J + 3 * i + 2] * T[2]
+    Pv = local(3)
+    for i in range(3):
+        Pv[i] = m * T[3 + i]
+    a = local(3)
+    b = local(3)
+    _cross_into(Pw, Tr[:3], a)
+    _cross_into(Pv, Tr[3:], b)
+    for i in range(3):  # I Ṫ_r − C(P) T_r, rotational then translational rows
+        Jd = c[C.J + 3 * i] * dTr[0] + c[C.J + 3 * i + 1] * dTr[1] + c[C.J + 3 * i + 2] * dTr[2]
+        out[i] = Jd - a[i] - b[i]
+    _cross_into(Pv, Tr[:3], a)
+    for i in range(3):
+        out[3 + i] = m * dTr[3 + i] - a[i]
+    for i in range(6):
+        s = 0.0
+        for j in range(6):
+            s += c[C.K_d + 6 * i + j] * Tr[j]
+        out[i] += s
+
+
 # ---------------------------------------------- the controller interface
 def _law(inp, p, x, W):
-    """The EB-PBC wrench (36)–(40) at the input's pose, twist and set-point."""
+    """The EB-PBC wrench (36)–(40) at the input's pose, twist and set-point,
+    plus the tracking feedforward W_ff when it is on."""
     H, T, HD = input_arrays(inp)
     _ebpbc_wrench_into(p, H, T, HD, W)
+    if p[C.ff] > 0.5:
+        ff = local(6)
+        _feedforward_into(p, H, T, HD, inp.T_ref, inp.dT_ref, ff)
+        for i in range(6):
+            W[i] += ff[i]
 
 
 def _potential(inp, p, x):
@@ -224,8 +272,15 @@ def _potential(inp, p, x):
 
 
 def _dissipation(inp, p, x):
-    """Tᵀ K_d T (51)."""
-    return _damping_power(p, inp.T)
+    """Tᵀ K_d T (51); with the feedforward, less its power Tᵀ W_ff (§3.9)."""
+    d = _damping_power(p, inp.T)
+    if p[C.ff] > 0.5:
+        H, T, HD = input_arrays(inp)
+        ff = local(6)
+        _feedforward_into(p, H, T, HD, inp.T_ref, inp.dT_ref, ff)
+        for i in range(6):
+            d -= T[i] * ff[i]
+    return d
 
 
 _FUNCTIONS = None
@@ -296,9 +351,15 @@ class EBPBC:
     H_B_CS : (4, 4) centre of stiffness Ψ_CS in Ψ_B: identity for motion control,
         the end-effector tip for interaction control (Section VI).
     g : m/s², gravitational acceleration (g = g ẑ_I points up, docs/model.md §1).
+    inertia : (3, 3) or (3,) kg·m², optional: the model inertia J that turns on
+        the tracking feedforward ``W_ff = K_d T_r + I Ṫ_r − C(P) T_r``
+        (docs/model.md §3.9; with ``mass`` as the model mass), computed in the
+        compiled loop from the reference twist and its rate; with a reference
+        that holds it is zero and the law is the paper's.  The three-argument
+        :meth:`wrench` has no reference twist and gives the regulation law.
     """
 
-    def __init__(self, *, K_t, K_d, mass, K_o=None, G_o=None, H_B_CS=None, g=GRAVITY):
+    def __init__(self, *, K_t, K_d, mass, K_o=None, G_o=None, H_B_CS=None, g=GRAVITY, inertia=None):
         self.K_t = matrix("K_t", K_t, 3, "N/m")
         require_positive_definite("K_t", self.K_t)
         if (K_o is None) == (G_o is None):
@@ -319,8 +380,14 @@ class EBPBC:
         self.H_B_CS = np.eye(4) if H_B_CS is None else se3.check_pose(H_B_CS, "H_B_CS").copy()
         self.G_t = costiffness(self.K_t)
         self.G_o = costiffness(self.K_o)
+        self.inertia = None if inertia is None else matrix("inertia", inertia, 3, "kg m^2")
+        if self.inertia is not None:
+            require_positive_definite("inertia", self.inertia)
         self._check_assumption_1()
         c = np.zeros(PARAMS.size)
+        if self.inertia is not None:
+            c[C.ff] = 1.0
+            c[PARAMS.slice("J")] = self.inertia.ravel()
         for name, value in (("m", self.mass), ("g", self.g), ("K_t", self.K_t),
                             ("G_t", self.G_t), ("G_o", self.G_o), ("K_d", self.K_d),
                             ("H_B_CS", self.H_B_CS), ("H_CS_B", se3.inv(self.H_B_CS))):  # fmt: skip
@@ -376,13 +443,19 @@ class EBPBC:
             self._c,
             gravity_mass=self.mass,
             H_B_CS=self.H_B_CS,
-            name="EB-PBC",
+            name="EB-PBC" if self.inertia is None else "EB-PBC with feedforward",
         )
 
     def with_center_of_stiffness(self, H_B_CS) -> EBPBC:
         """The same gains with another centre of stiffness."""
         return EBPBC(
-            K_t=self.K_t, K_o=self.K_o, K_d=self.K_d, mass=self.mass, H_B_CS=H_B_CS, g=self.g
+            K_t=self.K_t,
+            K_o=self.K_o,
+            K_d=self.K_d,
+            mass=self.mass,
+            H_B_CS=H_B_CS,
+            g=self.g,
+            inertia=self.inertia,
         )
 
     def __repr__(self) -> str:
