@@ -95,10 +95,22 @@ def test_with_a_reference_that_holds_the_law_is_the_papers_bit_for_bit():
 
 
 def test_feedforward_and_tank_together_are_refused():
-    from phuav.app.schema import ScenarioError, load_scenario
+    """The tank's law is the regulation law: the feedforward is refused with it
+    (and with stiffness keyframes, which run through the tank), not dropped."""
+    from phuav.app.schema import ScenarioError, build, load_scenario
+    from phuav.control.tank import TankEBPBC
 
     with pytest.raises(ScenarioError, match="feedforward with controller.tank.enabled"):
         load_scenario("figure-eight", overrides=["controller.tank.enabled=true"])
+    sc = load_scenario("figure-eight", overrides=[
+        "reference.keyframes=[{t=0, position=[0,0,0]}, {t=5, position=[0,0,0], K_t=[15,15,15]}]",
+    ])  # fmt: skip
+    with pytest.raises(ScenarioError, match="feedforward with keyframes that set K_t or K_o"):
+        build(sc)
+    veh = phuav.Hexarotor.betax()
+    with pytest.raises(ValueError, match="give it an EBPBC without inertia="):
+        TankEBPBC(ebpbc=_ctrl(veh, True))
+    assert "with the tracking feedforward" in repr(_ctrl(veh, True))
 
 
 # ----------------------------------------------------------- the figure-eight scenario
@@ -174,3 +186,24 @@ def test_the_figure_eight_tracks_with_the_feedforward():
                          quiet_warnings=True)  # fmt: skip
     e_off, _ = tracking_errors(off.to_pandas(), 2.0)
     assert e_ff < 0.05 * e_off  # the feedforward removes the damping's lag
+
+
+def test_the_tracking_figure(tmp_path):
+    from phuav.app.plotting import plot_tracking, save_figures
+
+    res = phuav.simulate(phuav.scenario("figure-eight"), quiet_warnings=True)
+    res.meta["scenario_name"] = "figure-eight"
+    paths = save_figures(res, tmp_path, kind="figure-eight")
+    assert tmp_path / "tracking.png" in paths and (tmp_path / "tracking.png").stat().st_size > 1e4
+    fig = plot_tracking(res)
+    lines = {ln.get_label(): ln for ln in fig.axes[0].get_lines()}
+    d = res.to_pandas()
+    np.testing.assert_array_equal(lines["reference"].get_xdata(), d["x_d"])
+    np.testing.assert_array_equal(lines["actual (Ψ_CS)"].get_ydata(), d["y_cs"])
+    err = fig.axes[1].get_lines()[0].get_ydata()  # the position error in mm, as the metric's
+    from phuav.app.paper import tracking_errors
+
+    moving = (d.t >= 2.0) & (d.t <= 23.78)
+    rms = np.sqrt(np.mean(err[moving.to_numpy()] ** 2)) / 1e3
+    assert rms == pytest.approx(tracking_errors(d, 2.0)[0], rel=1e-12)  # the same ticks
+    assert fig.get_suptitle() == "figure-eight (realistic): tracking, with the feedforward"

@@ -83,11 +83,11 @@ def test_linear_segments_keep_their_rates():
     "kfs, interp, match",
     [
         ([Keyframe(0.0), Keyframe(1.0, (1, 0, 0), velocity=(1, 0, 0))], "min-jerk",
-         "last keyframe .* must be at rest"),
+         "last keyframe .* must be at rest, .* drop its velocity"),
         ([Keyframe(0.0, velocity=(0, 1, 0)), Keyframe(1.0)], "min-jerk",
          "first keyframe .* must be at rest"),
         ([Keyframe(0.0), Keyframe(0.5, velocity=(1, 0, 0)), Keyframe(1.0)], "linear",
-         "need interpolation = 'min-jerk'"),
+         "t = 0.5 s gives velocity: that needs interpolation = 'min-jerk'"),
         ([Keyframe(0.0), Keyframe(1.0)], "cubic", "interpolation must be one of"),
         ([Keyframe(0.0), Keyframe(0.0, (1, 0, 0))], "min-jerk", "increasing times"),
     ],

@@ -282,7 +282,7 @@ def _setpoint_lines(ax, df, pairs):
 #: §3.6): H_cl + V_wall + E_damp + E_contact − E_wind − E_mismatch − E_ext − E_ref
 #: stays at its value at t = 0.  Column, label, sign in that sum.
 _BALANCE_TERMS = [
-    ("E_damp", "∫ Tᵀ K_d T (damping injection)", +1),
+    ("E_damp", "∫ D dt: damping injection (less the feedforward's work, with one)", +1),
     ("E_contact", "contact dissipation", +1),
     ("E_wind", "wind work", -1),
     ("E_mismatch", "∫ Tᵀ ΔW (actuation ≠ law)", -1),
@@ -451,6 +451,47 @@ def plot_tank(result, vehicle: int = 0):
     return fig
 
 
+def plot_tracking(result, vehicle: int = 0):
+    """A tracked reference: the path in the horizontal plane (actual against the
+    reference), the position and attitude errors of Ψ_CS against the set-point
+    at each tick, and the commanded PWM."""
+    from matplotlib.figure import Figure
+
+    from phuav.lie import se3
+
+    df = result.to_pandas(vehicle)
+    n = result.meta.get("n_rotors", 6)
+    fig = Figure(figsize=(8.0, 8.2), layout="constrained")
+    gs = fig.add_gridspec(3, 2, height_ratios=[2.6, 1.6, 1.6])
+    a0 = fig.add_subplot(gs[0, :])
+    a0.plot(df["x_d"], df["y_d"], "k--", lw=1.0, label="reference")
+    a0.plot(df["x_cs"], df["y_cs"], lw=1.0, color="tab:blue", label="actual (Ψ_CS)")
+    a0.set_aspect("equal", adjustable="datalim")
+    a0.set_xlabel("x [m]")
+    a0.set_ylabel("y [m]")
+    a0.legend(fontsize=8, loc="upper right")
+    a0.grid(alpha=0.3)
+    a1 = fig.add_subplot(gs[1, :])
+    e = df[["x_cs", "y_cs", "z_cs"]].to_numpy() - df[["x_d", "y_d", "z_d"]].to_numpy()
+    a1.plot(df["t"], 1e3 * np.linalg.norm(e, axis=1), lw=1.0, color="tab:blue")
+    a1.set_ylabel("Position error [mm]", color="tab:blue")
+    a = np.radians(df[["roll", "pitch", "yaw"]].to_numpy())
+    ad = np.radians(df[["roll_d", "pitch_d", "yaw_d"]].to_numpy())
+    R = se3.rpy_to_R(a[:, 0], a[:, 1], a[:, 2])
+    Rd = se3.rpy_to_R(ad[:, 0], ad[:, 1], ad[:, 2])
+    ang = np.degrees(np.linalg.norm(se3.so3_log(np.swapaxes(Rd, -1, -2) @ R), axis=-1))
+    a1b = a1.twinx()
+    a1b.plot(df["t"], ang, lw=0.8, color="tab:orange")
+    a1b.set_ylabel("Attitude error [deg]", color="tab:orange")
+    a1.grid(alpha=0.3)
+    a2 = fig.add_subplot(gs[2, :], sharex=a1)
+    _pwm(a2, df, n)
+    a2.set_xlabel("Time [s]")
+    ff = "with" if "feedforward" in str(result.meta.get("controller", "")) else "without"
+    fig.suptitle(_title(result, f"tracking, {ff} the feedforward"))
+    return fig
+
+
 def save_figures(result, directory, kind: str = "overview", vehicle: int = 0) -> list:
     """Write the figures of a run as PNG files; returns their paths."""
     from pathlib import Path
@@ -466,6 +507,8 @@ def save_figures(result, directory, kind: str = "overview", vehicle: int = 0) ->
         figs["fig5_force_pwm"] = plot_fig5(result, vehicle)
     if has_tank(result):
         figs["tank"] = plot_tank(result, vehicle)
+    if kind == "figure-eight":
+        figs["tracking"] = plot_tracking(result, vehicle)
     paths = []
     for name, fig in figs.items():
         p = d / f"{name}.png"

@@ -663,6 +663,11 @@ def build(sc: Scenario):
     ref = Schedule([k.model_dump(exclude={"K_t", "K_o"}) for k in sc.reference.keyframes],
                    sc.reference.interpolation)  # fmt: skip
     stiffness = _stiffness_keyframes(sc, ctrl)
+    if c.feedforward and stiffness is not None:
+        raise ScenarioError(
+            "controller.feedforward with keyframes that set K_t or K_o is not built yet (the "
+            "variable stiffness runs through the tank's regulation law); drop one of them"
+        )
     if c.tank.enabled or stiffness is not None:
         from phuav.control.tank import MAX_DELAY_TICKS, Observer, TankEBPBC
 

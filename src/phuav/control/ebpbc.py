@@ -415,7 +415,9 @@ class EBPBC:
         return self._c
 
     def wrench(self, H_IB, T_B, H_ID) -> np.ndarray:
-        """Body control wrench W^B_c = (τ, f) of (36)–(40), batched (..., 6).
+        """Body control wrench W^B_c = (τ, f) of (36)–(40), batched (..., 6): the
+        regulation law (without the tracking feedforward, which needs the
+        reference's twist: the compiled loop adds it).
 
         H_IB : (..., 4, 4) body pose; T_B : (..., 6) body twist (ω, v);
         H_ID : (..., 4, 4) pose of the desired frame Ψ_D in Ψ_I.
@@ -433,7 +435,9 @@ class EBPBC:
         return kinetic_energy(inertia, P) + self.potential(H_IB, H_ID)
 
     def dissipation(self, T_B) -> np.ndarray:
-        """Damping power Tᵀ K_d T (51), batched (...)."""
+        """Damping power Tᵀ K_d T (51), batched (...).  With the feedforward the
+        loop's declared dissipation is this less Tᵀ W_ff (docs/model.md §3.9),
+        which needs the reference's twist: it is computed in the compiled loop."""
         return _g_dissipation(self._c, _twist(T_B))
 
     def compiled(self) -> ControllerSpec:
@@ -462,7 +466,9 @@ class EBPBC:
         return (
             f"EBPBC(K_t={np.round(self.K_t, 4).tolist()}, K_o={np.round(self.K_o, 4).tolist()}, "
             f"K_d=diag{np.round(np.diag(self.K_d), 4).tolist()}, mass={self.mass}, "
-            f"CS at {np.round(self.H_B_CS[:3, 3], 4).tolist()})"
+            f"CS at {np.round(self.H_B_CS[:3, 3], 4).tolist()}"
+            + ("" if self.inertia is None else ", with the tracking feedforward")
+            + ")"
         )
 
 

@@ -512,6 +512,11 @@ class TankEBPBC:
 
     def __init__(self, *, ebpbc: EBPBC, initial=5.0, min=0.1, max=10.0, stiffness=None,
                  enforce=True, H_ID0=None, observer=None, passivity=None):  # fmt: skip
+        if getattr(ebpbc, "inertia", None) is not None:
+            raise ValueError(
+                "TankEBPBC: the tank's law is the regulation law; give it an EBPBC without "
+                "inertia= (the tracking feedforward is not built for the tank yet)"
+            )
         self.ebpbc = ebpbc
         self.T0 = _positive("initial", initial)
         self.T_min = _positive("min", min)

@@ -81,14 +81,16 @@ class Schedule:
                 f"interpolation must be one of {', '.join(map(repr, INTERPOLATIONS))}; "
                 f"got {interpolation!r}"
             )
-        if interpolation != "min-jerk" and any(
-            k.velocity is not None or k.rpy_rate_deg is not None or k.acceleration is not None
-            for k in kf
-        ):
-            raise ValueError(
-                "keyframe velocities need interpolation = 'min-jerk' (linear segments and "
-                "steps set their own rates); drop them or change the interpolation"
-            )
+        if interpolation != "min-jerk":
+            for k in kf:
+                given = [n for n in ("velocity", "rpy_rate_deg", "acceleration")
+                         if getattr(k, n) is not None]  # fmt: skip
+                if given:
+                    raise ValueError(
+                        f"the keyframe at t = {k.t:g} s gives {', '.join(given)}: that needs "
+                        "interpolation = 'min-jerk' (linear segments and steps set their own "
+                        "rates); drop it or change the interpolation"
+                    )
         self.keyframes = kf
         self.interpolation = interpolation
         self._t = np.array([k.t for k in kf], dtype=np.float64)
@@ -107,14 +109,14 @@ class Schedule:
                     "min-jerk keyframes need increasing times (two keyframes share a time)"
                 )
             for j in (0, -1):
-                if (
-                    np.any(self._v[j] != 0.0)
-                    or np.any(self._da[j] != 0.0)
-                    or np.any(self._acc[j] != 0.0)
-                ):
+                rates = (("velocity", self._v), ("rpy_rate_deg", self._da),
+                         ("acceleration", self._acc))  # fmt: skip
+                moving = [n for n, a in rates if np.any(a[j] != 0.0)]
+                if moving:
                     raise ValueError(
                         f"the {'first' if j == 0 else 'last'} keyframe (t = {self._t[j]:g} s) "
-                        "must be at rest: the pose is held beyond it; give it no velocity"
+                        "must be at rest, since the pose is held beyond it: drop its "
+                        + ", ".join(moving)
                     )
 
     def _segments(self, t, y, dy, ddy):

@@ -855,8 +855,9 @@ class Session:
 
     @property
     def sensed_wrench(self) -> np.ndarray:
-        """(N, 6) the force sensor's wrench on the vehicle (τ, f), Ψ_B at the CoM
-        (zeros without a sensor)."""
+        """(N, 6) the sensed wrench on the vehicle (τ, f), Ψ_B at the CoM, as the
+        controller gets it: the wall's force sensor, or the wrench observer's
+        estimate with ``WrenchObserver(as_sensed=True)`` (zeros without either)."""
         return self._r.bt.inp[:, 0]["W_s"].copy()
 
     @property
