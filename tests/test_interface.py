@@ -103,6 +103,7 @@ NOT_OFFSETS = {
     "_DISC_POINTS", "MAX_EMBED_BYTES", "_FORMAT",  # drawing, report and part-file settings
     "MAX_STIFFNESS_KEYFRAMES", "BISECTIONS", "MAX_DELAY_TICKS",  # the tank's table sizes
     "MAX_PRIORITY_ROTORS",  # the priority allocation's stack arrays
+    "MAX_BREAKS",  # the force loop's target table size
     "WARM_KERNELS",  # the CLI's test for a warm numba cache
     "_ENDLESS",  # a Session's horizon in ticks (none)
     "_VEHICLE_KEY",  # the spawn key of a vehicle's random streams

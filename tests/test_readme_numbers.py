@@ -440,3 +440,31 @@ def test_the_figure_eight_table():
     _quoted("| with the feedforward | 9.4 mm | 0.15° |",
             "| without (the paper's law chasing the set-point) | 345.3 mm | 0.08° |",
             "`k_d v / k_t` (0.29 m at\n0.5 m/s", "`v Δ/2` (2.5 mm at 0.5 m/s)")  # fmt: skip
+
+
+def test_the_wall_slide_table():
+    from phuav.app.paper import slide_errors
+
+    got = []
+    for as_sensed in (False, True):
+        sc = phuav.scenario("wall-slide", {"sensing.observer.as_sensed": as_sensed})
+        got.append(slide_errors(phuav.simulate(sc, quiet_warnings=True).to_pandas(), 30.0, 50.0))
+    (f0, t0), (f1, t1) = got
+    _to_digits(f0, "0.131")
+    _to_digits(1e3 * t0, "131.3")
+    _to_digits(f1, "0.117")
+    _to_digits(1e3 * t1, "131.6")
+    _to_digits((0.3 * 5.0 + 7.0 * 0.05) / 12.0, "0.15")
+    _quoted("| the wall's F/T sensor | 0.131 N | 131.3 mm |",
+            "(`--set sensing.observer.as_sensed=true`) | 0.117 N | 131.6 mm |",
+            "`(μ F_n + k_d v)/k_t` ≈ 0.15 m", "(5.0 N RMS)", "(0.117 N: tests/test_force.py)",
+            "the guard stops the tip\n6 mm past the wall")  # fmt: skip
+    # the guard's 6 mm (tests/test_force.py checks it against 2 cm; here to its digits)
+    d = phuav.simulate(phuav.scenario("wall-slide", {"environment.wall.until": 40.0}),
+                       quiet_warnings=True).to_pandas()  # fmt: skip
+    _to_digits(1e3 * (d[d.t > 40.0].x_cs.max() - 1.0), "6")
+    for as_sensed, quoted in ((False, "5.0"), (True, "0.117")):  # a sensor 250x noisier
+        sc = phuav.scenario("wall-slide", {"environment.wall.sensor.noise_std": 5.0,
+                                           "sensing.observer.as_sensed": as_sensed})  # fmt: skip
+        _to_digits(slide_errors(phuav.simulate(sc, quiet_warnings=True).to_pandas(), 30, 50)[0],
+                   quoted)  # fmt: skip

@@ -167,6 +167,37 @@ def _tracking_switched(df, res, sc, c):
     return _tracking_text(simulate(other, quiet_warnings=True).to_pandas(), other, c.after or 0.0)
 
 
+def slide_errors(df, after: float, until: float) -> tuple[float, float]:
+    """While sliding (``after`` ≤ t ≤ ``until``): the RMS error (N) of the true
+    normal force against the force loop's target (``ctrl_target``), and the RMS
+    distance (m) of the tip from the reference along the wall (its x, y, z
+    errors less their normal part are all tangential for an axis-aligned wall;
+    here: the norm of the error in the wall's plane, the plane of y and z)."""
+    d = df[(df["t"] >= after) & (df["t"] <= until)]
+    f = d["force_normal"].to_numpy() - d["ctrl_target"].to_numpy()
+    tang = np.hypot(d["y_cs"] - d["y_d"], d["z_cs"] - d["z_d"]).to_numpy()
+    return float(np.sqrt(np.mean(f**2))), float(np.sqrt(np.mean(tang**2)))
+
+
+def _slide(df, res, sc, c):
+    if "ctrl_target" not in df:
+        return "no force loop in this run (controller.force.enabled = false)"
+    e_f, e_t = slide_errors(df, c.after or 0.0, c.until if c.until is not None else np.inf)
+    src = "the observer's estimate" if sc.sensing.observer.as_sensed else "the F/T sensor"
+    text = (
+        f"force from {src}: normal-force RMS error {e_f:.3f} N, tangential error RMS "
+        f"{e_t * 1e3:.1f} mm (t = {c.after:g}–{c.until:g} s)"
+    )
+    if "W_est" in res.series and sc.environment.wall is not None:
+        from phuav.sim.results import observer_normal_force
+
+        m = (df["t"] >= c.after) & (df["t"] <= c.until)
+        est = observer_normal_force(res, sc.environment.wall.normal)[m.to_numpy()]
+        e_o = float(np.sqrt(np.mean((est - df["force_normal"][m].to_numpy()) ** 2)))
+        text += f"; the observer's normal force against the true one: RMS {e_o:.3f} N"
+    return text
+
+
 def _stable(df, res, sc, c):
     return ("yes: " if res.ok else "NO: ") + res.reason()
 
@@ -185,6 +216,7 @@ METRICS = {
     "observer_force": _observer_force,
     "tracking": _tracking,
     "tracking_switched": _tracking_switched,
+    "slide": _slide,
 }
 
 

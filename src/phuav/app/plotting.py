@@ -212,7 +212,15 @@ def plot_fig5(result, vehicle: int = 0):
         _vmark((a1, a2, a3), w.until, f"wall removed, t = {w.until:g} s", ls="-.")
     a1.legend(fontsize=8, loc="upper left")
     a1.grid(alpha=0.3)
-    fig.suptitle(_title(result, "wall push (paper Fig. 5 analogue)"))
+    slide = result.meta.get("scenario_name") == "wall-slide"
+    fig.suptitle(
+        _title(
+            result,
+            "press and slide: normal force and PWM"
+            if slide
+            else ("wall push (paper Fig. 5 analogue)"),
+        )
+    )
     return fig
 
 
@@ -282,7 +290,7 @@ def _setpoint_lines(ax, df, pairs):
 #: §3.6): H_cl + V_wall + E_damp + E_contact − E_wind − E_mismatch − E_ext − E_ref
 #: stays at its value at t = 0.  Column, label, sign in that sum.
 _BALANCE_TERMS = [
-    ("E_damp", "∫ D dt: damping injection (less the feedforward's work, with one)", +1),
+    ("E_damp", "∫ Tᵀ K_d T (damping injection)", +1),
     ("E_contact", "contact dissipation", +1),
     ("E_wind", "wind work", -1),
     ("E_mismatch", "∫ Tᵀ ΔW (actuation ≠ law)", -1),
@@ -318,9 +326,12 @@ def plot_energy(result, vehicle: int = 0):
     a0.set_ylabel("Stored [J]")
     a0.legend(fontsize=8, loc="upper left")
     a0.grid(alpha=0.3)
+    ff = "feedforward" in str(result.meta.get("controller", ""))
     for (col, label, sign), color in zip(_BALANCE_TERMS, _ROTOR_COLORS[2:]):
         if col not in df:
             continue
+        if ff and col == "E_damp":  # the declared dissipation less the feedforward's power
+            label = "∫ Tᵀ (K_d T − W_ff) (damping less the feedforward's work)"
         peak = float(np.nanmax(np.abs(df[col])))
         if peak <= 1e-3 * max(scale, 1e-12):
             flat.append(label.split(" (")[0])
@@ -508,6 +519,9 @@ def save_figures(result, directory, kind: str = "overview", vehicle: int = 0) ->
     if has_tank(result):
         figs["tank"] = plot_tank(result, vehicle)
     if kind == "figure-eight":
+        figs["tracking"] = plot_tracking(result, vehicle)
+    if kind == "wall-slide":
+        figs["fig5_force_pwm"] = plot_fig5(result, vehicle)
         figs["tracking"] = plot_tracking(result, vehicle)
     paths = []
     for name, fig in figs.items():

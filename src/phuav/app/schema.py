@@ -128,6 +128,25 @@ class TankCfg(_Model):
     max: Num = Field(10.0, gt=0, description="J, highest tank energy (more is spilled)")
 
 
+class ForceCfg(_Model):
+    """The explicit force loop around the EB-PBC (docs/model.md §3.10).
+
+    Default gain 0.02 m/(N s): with K_t = 12 N/m in series with the stiff wall
+    the force follows its target with a time constant of about 1/(k_F K_t) ≈ 4 s,
+    slow beside the impedance's own dynamics; the guard's 0.3 N beyond 0.3 m
+    reads a lost surface where the sensor's 0.02 N noise never would.
+    """
+
+    enabled: Bool = Field(False, description="regulate the contact force (needs a wall)")
+    target: list[Annotated[list[Num], Field(min_length=2, max_length=2)]] = Field(
+        [[0.0, 5.0]], description="[[t (s), F (N)], ...]: the force target, piecewise linear"
+    )
+    gain: Num = Field(0.02, gt=0, description="m/(N s): depth rate per newton of error")
+    depth_max: Num = Field(1.0, gt=0, description="m: the deepest set-point offset")
+    lost_force: Num = Field(0.3, gt=0, description="N: below this, deep in, the surface is lost")
+    lost_depth: Num = Field(0.3, gt=0, description="m: the depth beyond which that applies")
+
+
 class ControllerCfg(_Model):
     """EB-PBC gains (Section VII: the paper's values are the defaults)."""
 
@@ -150,9 +169,15 @@ class ControllerCfg(_Model):
         "(docs/model.md §3.9; model inertia: the vehicle's)",
     )
     tank: TankCfg = Field(default_factory=TankCfg)
+    force: ForceCfg = Field(default_factory=ForceCfg)
 
     @model_validator(mode="after")
     def _no_tank_with_feedforward(self):
+        if self.force.enabled and self.tank.enabled:
+            raise ValueError(
+                "controller.force with controller.tank.enabled is not built yet (the tank's "
+                "law has no force loop); turn one of them off"
+            )
         if self.feedforward and self.tank.enabled:
             raise ValueError(
                 "controller.feedforward with controller.tank.enabled is not built yet "
@@ -279,6 +304,7 @@ class CompareCfg(_Model):
     paper: str = Field(description="the paper's value, as the paper states it")
     metric: str = Field(description="the run's value: a metric of phuav.app.paper.METRICS")
     after: Num | None = Field(None, ge=0, description="s, only the log from this time on")
+    until: Num | None = Field(None, ge=0, description="s, and up to this time (slide)")
     rotor: Int | None = Field(None, ge=1, description="rotor number, for 'rotor_off'")
 
     @model_validator(mode="after")
@@ -685,6 +711,23 @@ def build(sc: Scenario):
             # a watching tank's observer is only reported: its delay may be clipped
             observer=Observer(min(ticks, MAX_DELAY_TICKS), 0.0 if sc.ideal else v.tau_m),
         )  # fmt: skip
+    if c.force.enabled:
+        from phuav.control.force import ForceEBPBC
+
+        if sc.environment.wall is None or stiffness is not None:
+            raise ScenarioError(
+                "controller.force regulates the force on a wall: the scenario needs an "
+                "[environment.wall] (and no K_t/K_o keyframes, which run through the tank)"
+            )
+        f = c.force
+        try:
+            ctrl = ForceEBPBC(
+                ebpbc=ctrl, normal=sc.environment.wall.normal, target=f.target,
+                period=1.0 / sc.timing.control_rate, gain=f.gain, depth_max=f.depth_max,
+                lost_force=f.lost_force, lost_depth=f.lost_depth,
+            )  # fmt: skip
+        except ValueError as err:  # "force loop: target must ..." -> controller.force.target
+            raise ScenarioError(str(err).replace("force loop: ", "controller.force.")) from None
     e = sc.environment
     wall = None
     if e.wall is not None:
