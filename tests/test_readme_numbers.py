@@ -431,15 +431,16 @@ def test_the_figure_eight_table():
         sc = phuav.scenario("figure-eight", {"controller.feedforward": ff})
         rows.append(tracking_errors(phuav.simulate(sc, quiet_warnings=True).to_pandas(), 2.0))
     (p1, a1), (p0, a0) = rows
-    _to_digits(1e3 * p1, "9.4")
-    _to_digits(a1, "0.15")
+    _to_digits(1e3 * p1, "6.9")
+    _to_digits(a1, "0.09")
     _to_digits(1e3 * p0, "345.3")
     _to_digits(a0, "0.08")
     _to_digits(7.0 * 0.5 / 12.0, "0.29")
-    _to_digits(1e3 * 0.5 * 0.01 / 2, "2.5")
-    _quoted("| with the feedforward | 9.4 mm | 0.15° |",
+    ideal = phuav.simulate(phuav.scenario("figure-eight", {"ideal": True}), quiet_warnings=True)
+    _to_digits(1e3 * tracking_errors(ideal.to_pandas(), 2.0)[0], "2.0")
+    _quoted("| with the feedforward | 6.9 mm | 0.09° |",
             "| without (the paper's law chasing the set-point) | 345.3 mm | 0.08° |",
-            "`k_d v / k_t` (0.29 m at\n0.5 m/s", "`v Δ/2` (2.5 mm at 0.5 m/s)")  # fmt: skip
+            "`k_d v / k_t` (0.29 m at\n0.5 m/s)", "(2.0 mm ideal,\n6.9 mm realistic)")  # fmt: skip
 
 
 def test_the_wall_slide_table():

@@ -28,8 +28,8 @@ from phuav.sim.simulator import Simulator
 GAINS = dict(K_t=[12.0] * 3, K_o=[0.8, 0.7, 0.5], K_d=[3.6, 3.5, 2.1, 7.0, 7.0, 7.0])
 
 
-def _ctrl(veh, ff):
-    return phuav.EBPBC(**GAINS, mass=veh.mass, inertia=veh.J if ff else None)
+def _ctrl(veh, ff, advance=0.0):
+    return phuav.EBPBC(**GAINS, mass=veh.mass, inertia=veh.J if ff else None, advance=advance)
 
 
 def _line(v=0.5):
@@ -41,17 +41,21 @@ def _line(v=0.5):
     ], "min-jerk")  # fmt: skip
 
 
-@pytest.mark.parametrize("ff", [True, False])
-def test_the_steady_lag_on_a_line_is_the_derived_one(ff):
+@pytest.mark.parametrize(
+    "ff, advance, want",
+    [(True, 0.005, 0.0),  # the hold's half tick undone: no steady error
+     (True, 0.0, -0.5 * 0.01 / 2),  # the held reference: v Δ/2 behind
+     (False, 0.0, -(7.0 * 0.5 / 12.0 + 0.5 * 0.01 / 2))],  # and the damping's k_d v/k_t
+)  # fmt: skip
+def test_the_steady_lag_on_a_line_is_the_derived_one(ff, advance, want):
+    """An ideal vehicle (no latency) on a line at v = 0.5 m/s, Δ = 10 ms."""
     veh = phuav.Hexarotor.betax()
-    v = 0.5
-    res = Simulator(veh, _ctrl(veh, ff), reference=_line(v), ideal=True).run(20.0)
+    res = Simulator(veh, _ctrl(veh, ff, advance), reference=_line(0.5), ideal=True).run(20.0)
     e = res.series["H"][:, 0, :3, 3] - res.series["HID"][:, 0, :3, 3]
     k = int(np.searchsorted(res.t, 12.0))  # 9 s at constant speed
-    want = -v * 0.01 / 2 if ff else -(7.0 * v / 12.0 + v * 0.01 / 2)
     np.testing.assert_allclose(e[k], [want, 0.0, 0.0], rtol=0, atol=5e-9)
-    # and at rest again, the error goes to zero (exactly asymptotically stable)
-    assert np.abs(e[-1]).max() < (1e-9 if ff else 1e-5)  # observed 1.3e-10 and 1.9e-6 m
+    # and at rest again, the error goes to zero (observed 1.7e-8, 1.3e-10, 1.9e-6 m)
+    assert np.abs(e[-1]).max() < (2e-7 if advance else 1e-9 if ff else 1e-5)
     s = res.summary()
     assert s["energy_balance_residual_J"] < 2e-10  # observed 2.1e-11 J
 
@@ -59,7 +63,8 @@ def test_the_steady_lag_on_a_line_is_the_derived_one(ff):
 def test_the_feedforward_is_its_definition():
     """The logged W_des of a noise-free run against EBPBC.wrench + W_ff from numpy."""
     veh = phuav.Hexarotor.betax()
-    ctrl = _ctrl(veh, True)
+    adv = 0.004
+    ctrl = _ctrl(veh, True, adv)
     ref = Schedule([
         Keyframe(0.0, (0, 0, 0)),
         Keyframe(1.5, (0.6, -0.3, 0.2), (8.0, -5.0, 60.0), velocity=(0.5, 0.2, 0.0),
@@ -70,6 +75,7 @@ def test_the_feedforward_is_its_definition():
     s = res.series
     H, T, HD, W = s["H"][:, 0], s["T"][:, 0], s["HID"][:, 0], s["W_des"][:, 0]
     tw = ref.twists(res.t)
+    HD = HD @ se3.exp(adv * tw[:, :6])  # the held reference moved ahead by `advance`
     X = np.linalg.inv(H) @ HD
     Ad = se3.Ad(X)
     Tr = np.einsum("kij,kj->ki", Ad, tw[:, :6])

@@ -654,6 +654,15 @@ def build_vehicle(sc: Scenario, com_offset=None):
     )
 
 
+def _advance(sc) -> float:
+    """The feedforward's shift of the held reference (docs/model.md §3.9): the
+    hold's half tick, less the estimate's latency in whole ticks (none in the
+    ideal loop, which measures the true state)."""
+    rate = sc.timing.control_rate
+    late = 0 if sc.ideal else round(sc.sensing.latency * rate)
+    return (0.5 - late) / rate
+
+
 def _sensing(s: SensingCfg):
     """model.sensing.Sensing from its table, with its observer when enabled."""
     from phuav.model.sensing import Sensing, WrenchObserver
@@ -685,6 +694,7 @@ def build(sc: Scenario):
         mass=c.mass if c.mass is not None else veh.mass,
         H_B_CS=H_B_CS,
         inertia=veh.J if c.feedforward else None,
+        advance=_advance(sc) if c.feedforward else 0.0,
     )
     ref = Schedule([k.model_dump(exclude={"K_t", "K_o"}) for k in sc.reference.keyframes],
                    sc.reference.interpolation)  # fmt: skip

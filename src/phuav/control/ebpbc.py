@@ -33,7 +33,15 @@ from phuav._jit import core, gufunc, inline_core, local
 from phuav._layout import Layout
 from phuav.control.interface import ControllerSpec, compile_controller, input_arrays
 from phuav.lie import se3
-from phuav.lie.se3 import _Ad_apply, _ad_apply, _AdT_apply, _cross_into, _inv_into, _mul4_into
+from phuav.lie.se3 import (
+    _Ad_apply,
+    _ad_apply,
+    _AdT_apply,
+    _cross_into,
+    _inv_into,
+    _mul4_into,
+    _se3_exp_into,
+)
 from phuav.model.checks import matrix, require_positive_definite
 from phuav.model.constants import GRAVITY
 
@@ -53,6 +61,7 @@ PARAMS = Layout(
         ("H_CS_B", 16, "m", "its inverse, (H^B_CS)⁻¹ (constant: computed once)"),
         ("ff", 1, "flag", "tracking feedforward on (docs/model.md §3.9)"),
         ("J", 9, "kg m^2", "the feedforward's model inertia J (with m̂)"),
+        ("adv", 1, "s", "the feedforward's shift of the held reference along its twist"),
     ],
 )
 C = PARAMS.idx
@@ -252,11 +261,32 @@ def _feedforward_into(c, H, T, HD, TD, dTD, out):
         out[i] += s
 
 
+@inline_core
+def _advanced(p, inp, HD):
+    """With the feedforward, the held reference moved ahead along its own twist
+    by ``adv`` seconds, H_D exp(a T̂_D) (docs/model.md §3.9): a = Δ/2 removes the
+    zero-order hold's half-tick lag, a = Δ/2 − L also the lead that a latency L
+    of the estimate causes.  Without the feedforward (or with a = 0), unchanged."""
+    if p[C.ff] < 0.5 or p[C.adv] == 0.0:
+        return
+    u = local(6)
+    for i in range(6):
+        u[i] = p[C.adv] * inp.T_ref[i]
+    E = local((4, 4))
+    _se3_exp_into(u, E)
+    H0 = local((4, 4))
+    for a in range(4):
+        for b in range(4):
+            H0[a, b] = HD[a, b]
+    _mul4_into(H0, E, HD)
+
+
 # ---------------------------------------------- the controller interface
 def _law(inp, p, x, W):
     """The EB-PBC wrench (36)–(40) at the input's pose, twist and set-point,
     plus the tracking feedforward W_ff when it is on."""
     H, T, HD = input_arrays(inp)
+    _advanced(p, inp, HD)
     _ebpbc_wrench_into(p, H, T, HD, W)
     if p[C.ff] > 0.5:
         ff = local(6)
@@ -268,6 +298,7 @@ def _law(inp, p, x, W):
 def _potential(inp, p, x):
     """H_p (33): the spring's storage (the gravity term m̂ g z is the loop's)."""
     H, T, HD = input_arrays(inp)
+    _advanced(p, inp, HD)
     return _ebpbc_potential(p, H, HD)
 
 
@@ -276,6 +307,7 @@ def _dissipation(inp, p, x):
     d = _damping_power(p, inp.T)
     if p[C.ff] > 0.5:
         H, T, HD = input_arrays(inp)
+        _advanced(p, inp, HD)
         ff = local(6)
         _feedforward_into(p, H, T, HD, inp.T_ref, inp.dT_ref, ff)
         for i in range(6):
@@ -357,9 +389,25 @@ class EBPBC:
         compiled loop from the reference twist and its rate; with a reference
         that holds it is zero and the law is the paper's.  The three-argument
         :meth:`wrench` has no reference twist and gives the regulation law.
+    advance : s (with ``inertia``): the feedforward moves the held reference
+        ahead along its twist by this time.  Δ/2 (Δ the controller period)
+        removes the zero-order hold's half-tick lag; Δ/2 − L also the lead that
+        a sensing latency L causes (the estimate is L old); 0: no shift.
     """
 
-    def __init__(self, *, K_t, K_d, mass, K_o=None, G_o=None, H_B_CS=None, g=GRAVITY, inertia=None):
+    def __init__(
+        self,
+        *,
+        K_t,
+        K_d,
+        mass,
+        K_o=None,
+        G_o=None,
+        H_B_CS=None,
+        g=GRAVITY,
+        inertia=None,
+        advance=0.0,
+    ):
         self.K_t = matrix("K_t", K_t, 3, "N/m")
         require_positive_definite("K_t", self.K_t)
         if (K_o is None) == (G_o is None):
@@ -385,9 +433,13 @@ class EBPBC:
             require_positive_definite("inertia", self.inertia)
         self._check_assumption_1()
         c = np.zeros(PARAMS.size)
+        self.advance = float(advance)
+        if not math.isfinite(self.advance):
+            raise ValueError(f"advance must be a finite number of seconds; got {advance!r}")
         if self.inertia is not None:
             c[C.ff] = 1.0
             c[PARAMS.slice("J")] = self.inertia.ravel()
+            c[C.adv] = self.advance
         for name, value in (("m", self.mass), ("g", self.g), ("K_t", self.K_t),
                             ("G_t", self.G_t), ("G_o", self.G_o), ("K_d", self.K_d),
                             ("H_B_CS", self.H_B_CS), ("H_CS_B", se3.inv(self.H_B_CS))):  # fmt: skip
@@ -460,6 +512,7 @@ class EBPBC:
             H_B_CS=H_B_CS,
             g=self.g,
             inertia=self.inertia,
+            advance=self.advance,
         )
 
     def __repr__(self) -> str:

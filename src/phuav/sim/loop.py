@@ -263,12 +263,19 @@ def _tick_begin(k, ref, rtw, v, q, fns, gp, nz):
         for b in range(4):
             if ref[a, b] != inp.H_ref[a, b]:
                 changed = True
+    for i in range(6):  # a potential may read the reference's twist too (a feedforward's)
+        if rtw[i] != inp.T_ref[i] or rtw[6 + i] != inp.dT_ref[i]:
+            changed = True
     if changed:
         if k > 0 and gp[G.energy] > 0.5:
-            # the set-point moved: the spring's potential jumps (E_ref)
-            S_[S.E_ref] += _potential_at(v, fns, q, ref, v.x) - _potential_at(
-                v, fns, q, inp.H_ref, v.x
-            )
+            # the set-point moved: the spring's potential jumps (E_ref); the stage
+            # record holds the last tick's reference twist until it gets this one's
+            old = _potential_at(v, fns, q, inp.H_ref, v.x)
+            inq = v.inp[1]
+            for i in range(6):
+                inq.T_ref[i] = rtw[i]
+                inq.dT_ref[i] = rtw[6 + i]
+            S_[S.E_ref] += _potential_at(v, fns, q, ref, v.x) - old
         _copy_pose(ref, inp.H_ref)
     for i in range(6):
         inp.T_ref[i] = rtw[i]
