@@ -154,6 +154,21 @@ MUTATIONS = [
       "the settling tolerance 10x looser"),
     M("settling_att_tol", "sim/results.py", "ATT_TOL_DEG = 2.0", "ATT_TOL_DEG = 20.0",
       "the settling attitude tolerance 10x looser"),
+    # --------------------------------------------------------- observer, tracking, force loop
+    M("observer_no_integral", "model/sensing.py",
+      "ob.r[a] = gain[a] * (ob.P[a] - ob.P0[a] - ob.I[a])",
+      "ob.r[a] = gain[a] * (ob.P[a] - ob.P0[a])", "the momentum observer's integral dropped",
+      ("tests/test_observer.py",)),
+    M("feedforward_no_coriolis", "control/ebpbc.py", "out[i] = Jd - a[i] - b[i]",
+      "out[i] = Jd", "the feedforward's C(P) T_r dropped (rotational rows)",
+      ("tests/test_tracking.py",)),
+    M("force_loop_sign", "control/force.py",
+      "d = x[X.depth] + p[F_.dt] * p[F_.gain] * (F_star - Fn)",
+      "d = x[X.depth] + p[F_.dt] * p[F_.gain] * (Fn - F_star)", "the force loop's error sign",
+      ("tests/test_force.py",)),
+    M("minjerk_coefficient", "model/reference.py", "c3 = (20.0 * h - (8.0 * v1",
+      "c3 = (21.0 * h - (8.0 * v1", "a wrong quintic coefficient (min-jerk segments)",
+      ("tests/test_trajectory.py",)),
 ]  # fmt: skip
 
 #: the short form: one mutation per area, each with a test that needs no loop compile
