@@ -267,7 +267,7 @@ def _advanced(p, inp, HD):
     by ``adv`` seconds, H_D exp(a T̂_D) (docs/model.md §3.9): a = Δ/2 removes the
     zero-order hold's half-tick lag, a = Δ/2 − L also the lead that a latency L
     of the estimate causes.  Without the feedforward (or with a = 0), unchanged."""
-    if p[C.ff] < 0.5 or p[C.adv] == 0.0:
+    if p[C.adv] == 0.0:
         return
     u = local(6)
     for i in range(6):
@@ -282,48 +282,68 @@ def _advanced(p, inp, HD):
 
 
 # ---------------------------------------------- the controller interface
+# Two sets of functions: the paper's law, and the law with the tracking
+# feedforward.  They are compiled apart so that the paper's law carries none of
+# the feedforward's code (the law runs at every integrator stage: with the
+# feedforward's branches in the one law, alternating A/B runs at N = 1000 were
+# 8-13 % slower than before it); ebpbc_functions(ff) picks one.
 def _law(inp, p, x, W):
-    """The EB-PBC wrench (36)–(40) at the input's pose, twist and set-point,
-    plus the tracking feedforward W_ff when it is on."""
+    """The EB-PBC wrench (36)–(40) at the input's pose, twist and set-point."""
     H, T, HD = input_arrays(inp)
-    _advanced(p, inp, HD)
     _ebpbc_wrench_into(p, H, T, HD, W)
-    if p[C.ff] > 0.5:
-        ff = local(6)
-        _feedforward_into(p, H, T, HD, inp.T_ref, inp.dT_ref, ff)
-        for i in range(6):
-            W[i] += ff[i]
 
 
 def _potential(inp, p, x):
     """H_p (33): the spring's storage (the gravity term m̂ g z is the loop's)."""
     H, T, HD = input_arrays(inp)
-    _advanced(p, inp, HD)
     return _ebpbc_potential(p, H, HD)
 
 
 def _dissipation(inp, p, x):
-    """Tᵀ K_d T (51); with the feedforward, less its power Tᵀ W_ff (§3.9)."""
-    d = _damping_power(p, inp.T)
-    if p[C.ff] > 0.5:
-        H, T, HD = input_arrays(inp)
-        _advanced(p, inp, HD)
-        ff = local(6)
-        _feedforward_into(p, H, T, HD, inp.T_ref, inp.dT_ref, ff)
-        for i in range(6):
-            d -= T[i] * ff[i]
+    """Tᵀ K_d T (51)."""
+    return _damping_power(p, inp.T)
+
+
+def _law_ff(inp, p, x, W):
+    """The law with the tracking feedforward W_ff, at the advanced reference (§3.9)."""
+    H, T, HD = input_arrays(inp)
+    _advanced(p, inp, HD)
+    _ebpbc_wrench_into(p, H, T, HD, W)
+    ff = local(6)
+    _feedforward_into(p, H, T, HD, inp.T_ref, inp.dT_ref, ff)
+    for i in range(6):
+        W[i] += ff[i]
+
+
+def _potential_ff(inp, p, x):
+    """H_p (33) at the advanced reference."""
+    H, T, HD = input_arrays(inp)
+    _advanced(p, inp, HD)
+    return _ebpbc_potential(p, H, HD)
+
+
+def _dissipation_ff(inp, p, x):
+    """Tᵀ K_d T (51) less the feedforward's power Tᵀ W_ff (§3.9)."""
+    H, T, HD = input_arrays(inp)
+    _advanced(p, inp, HD)
+    ff = local(6)
+    _feedforward_into(p, H, T, HD, inp.T_ref, inp.dT_ref, ff)
+    d = _damping_power(p, T)
+    for i in range(6):
+        d -= T[i] * ff[i]
     return d
 
 
-_FUNCTIONS = None
+_FUNCTIONS = {}
 
 
-def ebpbc_functions():
-    """The EB-PBC's compiled controller functions (compiled or loaded once)."""
-    global _FUNCTIONS
-    if _FUNCTIONS is None:
-        _FUNCTIONS = compile_controller(_law, potential=_potential, dissipation=_dissipation)
-    return _FUNCTIONS
+def ebpbc_functions(ff: bool = False):
+    """The EB-PBC's compiled controller functions, with the tracking feedforward
+    or without (compiled or loaded once each)."""
+    if ff not in _FUNCTIONS:
+        fns = (_law_ff, _potential_ff, _dissipation_ff) if ff else (_law, _potential, _dissipation)
+        _FUNCTIONS[ff] = compile_controller(fns[0], potential=fns[1], dissipation=fns[2])
+    return _FUNCTIONS[ff]
 
 
 @gufunc(["void(f8[:], f8[:,:], f8[:], f8[:,:], f8[:])"], "(p),(n,n),(m),(n,n)->(m)")
@@ -495,7 +515,7 @@ class EBPBC:
     def compiled(self) -> ControllerSpec:
         """This controller for the simulator's compiled loop (:mod:`phuav.control.interface`)."""
         return ControllerSpec(
-            ebpbc_functions(),
+            ebpbc_functions(self.inertia is not None),
             self._c,
             gravity_mass=self.mass,
             H_B_CS=self.H_B_CS,
