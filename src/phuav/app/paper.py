@@ -127,24 +127,30 @@ def _observer_force(df, res, sc, c):
     )
 
 
-def tracking_errors(df, after: float) -> tuple[float, float]:
-    """RMS position (m) and attitude (deg) error of Ψ_CS against the reference
-    (the log's x_d … yaw_d, the set-point at each tick) from ``after`` s on,
-    while the reference moves (up to its last change)."""
+def tracking_error_series(df) -> tuple[np.ndarray, np.ndarray]:
+    """Position (m) and attitude (deg) error of Ψ_CS against the reference (the
+    log's x_d … yaw_d, the set-point at each tick), at every logged tick."""
     from phuav.lie import se3
 
     pos = df[["x_cs", "y_cs", "z_cs"]].to_numpy() - df[["x_d", "y_d", "z_d"]].to_numpy()
+    a = np.radians(df[["roll", "pitch", "yaw"]].to_numpy())
+    ad = np.radians(df[["roll_d", "pitch_d", "yaw_d"]].to_numpy())
+    R = se3.rpy_to_R(a[:, 0], a[:, 1], a[:, 2])
+    Rd = se3.rpy_to_R(ad[:, 0], ad[:, 1], ad[:, 2])
+    ang = np.degrees(np.linalg.norm(se3.so3_log(np.swapaxes(Rd, -1, -2) @ R), axis=-1))
+    return np.linalg.norm(pos, axis=1), ang
+
+
+def tracking_errors(df, after: float) -> tuple[float, float]:
+    """RMS position (m) and attitude (deg) error of :func:`tracking_error_series`
+    from ``after`` s on, while the reference moves (up to its last change)."""
     ref = df[["x_d", "y_d", "z_d", "roll_d", "pitch_d", "yaw_d"]].to_numpy()
     moved = np.flatnonzero(np.any(np.diff(ref, axis=0) != 0.0, axis=1))
     t = df["t"].to_numpy()
     end = t[moved[-1] + 1] if len(moved) else t[-1]
     m = (t >= after) & (t <= end)
-    a = np.radians(df[["roll", "pitch", "yaw"]].to_numpy()[m])
-    ad = np.radians(df[["roll_d", "pitch_d", "yaw_d"]].to_numpy()[m])
-    R = se3.rpy_to_R(a[:, 0], a[:, 1], a[:, 2])
-    Rd = se3.rpy_to_R(ad[:, 0], ad[:, 1], ad[:, 2])
-    ang = np.degrees(np.linalg.norm(se3.so3_log(np.swapaxes(Rd, -1, -2) @ R), axis=-1))
-    return float(np.sqrt(np.mean(np.sum(pos[m] ** 2, axis=1)))), float(np.sqrt(np.mean(ang**2)))
+    pos, ang = tracking_error_series(df)
+    return float(np.sqrt(np.mean(pos[m] ** 2))), float(np.sqrt(np.mean(ang[m] ** 2)))
 
 
 def _tracking_text(df, sc, after):

@@ -468,7 +468,7 @@ def plot_tracking(result, vehicle: int = 0):
     at each tick, and the commanded PWM."""
     from matplotlib.figure import Figure
 
-    from phuav.lie import se3
+    from phuav.app.paper import tracking_error_series
 
     df = result.to_pandas(vehicle)
     n = result.meta.get("n_rotors", 6)
@@ -483,14 +483,9 @@ def plot_tracking(result, vehicle: int = 0):
     a0.legend(fontsize=8, loc="upper right")
     a0.grid(alpha=0.3)
     a1 = fig.add_subplot(gs[1, :])
-    e = df[["x_cs", "y_cs", "z_cs"]].to_numpy() - df[["x_d", "y_d", "z_d"]].to_numpy()
-    a1.plot(df["t"], 1e3 * np.linalg.norm(e, axis=1), lw=1.0, color="tab:blue")
+    pos, ang = tracking_error_series(df)
+    a1.plot(df["t"], 1e3 * pos, lw=1.0, color="tab:blue")
     a1.set_ylabel("Position error [mm]", color="tab:blue")
-    a = np.radians(df[["roll", "pitch", "yaw"]].to_numpy())
-    ad = np.radians(df[["roll_d", "pitch_d", "yaw_d"]].to_numpy())
-    R = se3.rpy_to_R(a[:, 0], a[:, 1], a[:, 2])
-    Rd = se3.rpy_to_R(ad[:, 0], ad[:, 1], ad[:, 2])
-    ang = np.degrees(np.linalg.norm(se3.so3_log(np.swapaxes(Rd, -1, -2) @ R), axis=-1))
     a1b = a1.twinx()
     a1b.plot(df["t"], ang, lw=0.8, color="tab:orange")
     a1b.set_ylabel("Attitude error [deg]", color="tab:orange")

@@ -304,34 +304,51 @@ def _dissipation(inp, p, x):
     return _damping_power(p, inp.T)
 
 
-def _law_ff(inp, p, x, W):
+# The tracking law's three parts at a given set-point HD (advanced in place),
+# for this controller and for those built on it (control.force).
+@inline_core
+def _ff_wrench_into(c, inp, H, T, HD, W):
     """The law with the tracking feedforward W_ff, at the advanced reference (§3.9)."""
-    H, T, HD = input_arrays(inp)
-    _advanced(p, inp, HD)
-    _ebpbc_wrench_into(p, H, T, HD, W)
+    _advanced(c, inp, HD)
+    _ebpbc_wrench_into(c, H, T, HD, W)
     ff = local(6)
-    _feedforward_into(p, H, T, HD, inp.T_ref, inp.dT_ref, ff)
+    _feedforward_into(c, H, T, HD, inp.T_ref, inp.dT_ref, ff)
     for i in range(6):
         W[i] += ff[i]
 
 
-def _potential_ff(inp, p, x):
+@inline_core
+def _ff_potential(c, inp, H, HD):
     """H_p (33) at the advanced reference."""
-    H, T, HD = input_arrays(inp)
-    _advanced(p, inp, HD)
-    return _ebpbc_potential(p, H, HD)
+    _advanced(c, inp, HD)
+    return _ebpbc_potential(c, H, HD)
 
 
-def _dissipation_ff(inp, p, x):
+@inline_core
+def _ff_dissipation(c, inp, H, T, HD):
     """Tᵀ K_d T (51) less the feedforward's power Tᵀ W_ff (§3.9)."""
-    H, T, HD = input_arrays(inp)
-    _advanced(p, inp, HD)
+    _advanced(c, inp, HD)
     ff = local(6)
-    _feedforward_into(p, H, T, HD, inp.T_ref, inp.dT_ref, ff)
-    d = _damping_power(p, T)
+    _feedforward_into(c, H, T, HD, inp.T_ref, inp.dT_ref, ff)
+    d = _damping_power(c, T)
     for i in range(6):
         d -= T[i] * ff[i]
     return d
+
+
+def _law_ff(inp, p, x, W):
+    H, T, HD = input_arrays(inp)
+    _ff_wrench_into(p, inp, H, T, HD, W)
+
+
+def _potential_ff(inp, p, x):
+    H, T, HD = input_arrays(inp)
+    return _ff_potential(p, inp, H, HD)
+
+
+def _dissipation_ff(inp, p, x):
+    H, T, HD = input_arrays(inp)
+    return _ff_dissipation(p, inp, H, T, HD)
 
 
 _FUNCTIONS = {}

@@ -35,7 +35,9 @@ from phuav.control.ebpbc import (
     _damping_power,
     _ebpbc_potential,
     _ebpbc_wrench_into,
-    _feedforward_into,
+    _ff_dissipation,
+    _ff_potential,
+    _ff_wrench_into,
 )
 from phuav.control.ebpbc import PARAMS as EB
 from phuav.control.interface import ControllerSpec, compile_controller, input_arrays
@@ -99,12 +101,10 @@ def _wrench(inp, p, x, W):
     Hs = local((4, 4))
     _shifted(p, x, HD, Hs)
     c = _eb(p)
-    _ebpbc_wrench_into(c, H, T, Hs, W)
-    if c[EBI.ff] > 0.5:
-        ff = local(6)
-        _feedforward_into(c, H, T, Hs, inp.T_ref, inp.dT_ref, ff)
-        for i in range(6):
-            W[i] += ff[i]
+    if c[EBI.ff] > 0.5:  # the EB-PBC's tracking law, at the shifted set-point
+        _ff_wrench_into(c, inp, H, T, Hs, W)
+    else:
+        _ebpbc_wrench_into(c, H, T, Hs, W)
 
 
 @core
@@ -152,21 +152,20 @@ def _potential(inp, p, x):
     H, T, HD = input_arrays(inp)
     Hs = local((4, 4))
     _shifted(p, x, HD, Hs)
-    return _ebpbc_potential(_eb(p), H, Hs)
+    c = _eb(p)
+    if c[EBI.ff] > 0.5:
+        return _ff_potential(c, inp, H, Hs)
+    return _ebpbc_potential(c, H, Hs)
 
 
 def _dissipation(inp, p, x):
     c = _eb(p)
-    d = _damping_power(c, inp.T)
-    if c[EBI.ff] > 0.5:
-        H, T, HD = input_arrays(inp)
-        Hs = local((4, 4))
-        _shifted(p, x, HD, Hs)
-        ff = local(6)
-        _feedforward_into(c, H, T, Hs, inp.T_ref, inp.dT_ref, ff)
-        for i in range(6):
-            d -= T[i] * ff[i]
-    return d
+    if c[EBI.ff] < 0.5:
+        return _damping_power(c, inp.T)
+    H, T, HD = input_arrays(inp)
+    Hs = local((4, 4))
+    _shifted(p, x, HD, Hs)
+    return _ff_dissipation(c, inp, H, T, Hs)
 
 
 _FUNCTIONS = None
