@@ -134,7 +134,9 @@ def test_the_free_flight_numbers(ideal, residual):
 BOTH = ["controller.tank.enabled=true", "vehicle.allocation=priority"]
 PRIORITY = ["vehicle.allocation=priority"]
 TANK = ["controller.tank.enabled=true"]
+OFF = ["controller.tank.governor=false"]
 K20 = "controller.K_t=[20,20,20]"
+K50 = "controller.K_t=[50,50,50]"
 WIND = ["environment.wind.mean=[0,-0.5,0]", "environment.wind.gust_std=0.5"]
 
 
@@ -154,14 +156,17 @@ def _lost_after_40(res):
     [
         ("wall-push", [K20], "116", "diverges at t = 116 s (895 N)"),
         ("wall-push", [K20, *PRIORITY], "124", "| diverges at 124 s |"),
-        ("wall-push", [K20, *TANK], "133", "| diverges at 133 s |"),
+        ("wall-push", [K20, *TANK, *OFF], "128", "tank only then diverges at 128 s"),
         ("wall-push", ["sensing.latency=0.02"], "20.5", "diverges at first contact, 20.5 s"),
         ("wall-push", ["sensing.latency=0.02", *PRIORITY], "15.8", "| diverges at 15.8 s |"),
         ("wall-push", ["sensing.latency=0.03"], "27.35", "| diverges at 27.35 s |"),
-        ("wall-push", ["controller.K_t=[50,50,50]"], "76", "diverges at 76 s (on wall-push)"),
-        ("wall-push-stiff", ["controller.K_t=[50,50,50]"], "88", "diverges at 88 s (open)"),
+        ("wall-push", [K50], "76", "diverges at 76 s (on wall-push)"),
+        ("wall-push", [K50, *TANK], "99", "diverges at 99 s (on wall-push)"),
+        ("wall-push-stiff", [K50, *OFF], "136", "| diverges at 136 s |"),
+        ("wall-push-stiff", ["sensing.latency=0.03", "controller.tank.max_yield_deg=20"], "141",
+         "is lost at t = 141 s"),
     ],
-)
+)  # fmt: skip
 def test_the_cases_that_diverge(name, over, t_end, text):
     res = _sim(name, *over)
     assert not res.ok and "diverged" in res.reason()
@@ -171,14 +176,23 @@ def test_the_cases_that_diverge(name, over, t_end, text):
     _quoted(text)
 
 
+L2, L3 = "sensing.latency=0.02", "sensing.latency=0.03"
+
+
 @pytest.mark.parametrize(
     "name, over, peak, att, lost",
     [
-        ("wall-push", ["sensing.latency=0.02", *TANK], None, "40", None),
-        ("wall-push", ["sensing.latency=0.02", *BOTH], "11.2", "22", "0.3"),
-        ("wall-push", ["sensing.latency=0.03", *BOTH], "11.3", "23", "0.15"),
-        ("wall-push-stiff", ["sensing.latency=0.02"], "14.3", "46", "0.1"),
-        ("wall-push-stiff", ["sensing.latency=0.03"], "20.4", "58", "0.1"),
+        ("wall-push", [K20, *TANK], None, "16", None),
+        ("wall-push", [L2, *TANK], None, "17", None),
+        ("wall-push", [L3, *TANK], None, "23", None),
+        ("wall-push", [L2, *BOTH], "11.3", "16", "0.3"),
+        ("wall-push", [L3, *BOTH], "11.1", "22", "0.15"),
+        ("wall-push-stiff", [L2], "13.8", "33", "0.1"),
+        ("wall-push-stiff", [L3], "20.4", "40", "0.1"),
+        ("wall-push", [L2, *BOTH, *OFF], "11.2", "22", "0.3"),
+        ("wall-push", [L3, *BOTH, *OFF], "11.3", "23", "0.15"),
+        ("wall-push-stiff", [L2, *OFF], "14.3", "46", "0.1"),
+        ("wall-push-stiff", [L3, *OFF], "20.4", "58", "0.1"),
     ],
 )
 def test_the_cases_that_hold(name, over, peak, att, lost):
@@ -190,28 +204,68 @@ def test_the_cases_that_hold(name, over, peak, att, lost):
         _to_digits(s["max_force_normal_N"], peak)
         _to_digits(100.0 * _lost_after_40(res), lost)
     _quoted(
-        "**holds** (40° max attitude error)",
-        "**holds**: 11.2 N peak, 22°, contact lost 0.3 %",
-        "**holds**: 11.3 N peak, 23°, contact lost 0.15 %",
-        "**holds**: 14.3 / 20.4 N peak, 46° / 58° max attitude error, contact lost 0.1 %",
-    )
+        "**holds** (16° max attitude error)", "**holds** (17°)", "**holds** (23°)",
+        "**holds**: 11.3 N peak, 16°, contact lost 0.3 %",
+        "**holds**: 11.1 N peak, 22°, contact lost 0.15 %",
+        "**holds**: 13.8 / 20.4 N peak, 33° / 40° max attitude error, contact lost 0.1 %",
+        "holds: 11.2 N peak, 22°, contact lost 0.3 %",
+        "holds: 11.3 N peak, 23°, contact lost 0.15 %", "holds: 14.3 / 20.4 N peak, 46° / 58° |",
+        "(33° and\n  40° at 20 and 30 ms, of which 15° is the yield)",
+    )  # fmt: skip
 
 
-def test_thirty_ms_with_the_tank_alone_flips_over_at_the_wall():
-    """ "flips over at the wall (not held)": the run ends, but upside down."""
-    s = _sim("wall-push", "sensing.latency=0.03", *TANK).summary()
+def test_thirty_ms_with_the_tank_alone_and_no_governor_flips_over_at_the_wall():
+    """ "flips over at the wall with 30 ms of latency": the run ends, but upside down."""
+    s = _sim("wall-push", "sensing.latency=0.03", *TANK, *OFF).summary()
     assert s["max_attitude_error_deg"] > 170.0 and s["max_force_normal_N"] > 100.0
-    _quoted("flips over at the wall (not held)")
+    _quoted("flips\nover at the wall with 30 ms of latency")
+
+
+def test_the_stiffest_spring_is_held():
+    """The table's K_t = 50 N/m cell with both: "12.7 N over the last 20 s, 23°"."""
+    res = _sim("wall-push-stiff", K50)
+    assert res.ok, res.reason()
+    d = res.to_pandas()
+    _to_digits(d[d.t > 140].force_normal.mean(), "12.7")
+    _to_digits(res.summary()["max_attitude_error_deg"], "23")
+    _quoted("**holds**: 12.7 N over the last 20 s, 23° |")
 
 
 def test_the_wall_push_stiff_numbers():
     """The table's "both" cell for K_t = 20 (the built-in wall-push-stiff; the same
-    run as `wall-push --set K_t=[20,20,20]` with the tank and priority) and the
-    paragraph under the table."""
+    run as `wall-push --set K_t=[20,20,20]` with the tank and priority), the
+    paragraph under the table, and the same without the governor."""
     res = _sim("wall-push-stiff")
     same = _sim("wall-push", K20, *BOTH)
     d_same = same.to_pandas()  # wall-push runs the wrench observer, which only adds columns
     assert res.to_pandas().equals(d_same.drop(columns=[c for c in d_same if "W_est" in c]))
+    s, d = res.summary(), res.to_pandas()
+    _to_digits(d[d.t > 140].force_normal.mean(), "12.5")
+    _to_digits(s["max_force_normal_N"], "12.7")
+    _to_digits(s["max_attitude_error_deg"], "15")
+    first = d[d.ctrl_gov_s < 1.0].iloc[0]  # the governor stops the set-point
+    _to_digits(first.t, "75.5")
+    _to_digits(first.force_normal, "9.1")
+    _to_digits(d[np.degrees(d.ctrl_att_yield) >= 15.0 - 1e-9].t.iloc[0], "120")  # the cap
+    end = d.iloc[-1]
+    _to_digits(end.x_d - end.ctrl_sp_9, "0.22")
+    _to_digits(end.ctrl_tank_ref, "4.05")
+    assert abs(end.ctrl_tank_ref / end.E_ref - 1.0) < 0.0002  # "agreeing ... to 0.02 %"
+    _to_digits(d.ctrl_tank.min(), "1.04")
+    _to_digits(s["time_saturated_s"][4], "16")  # rotor 5 at idle
+    _to_digits(s["energy_balance_residual_J"], "1.2e-8")
+    _to_digits(s["energy_balance_relative"], "3.0e-9")
+    assert 0.1 - 1e-12 <= d.ctrl_tank.min() and d.ctrl_tank.max() <= 10.0 + 1e-12
+    assert end.ctrl_tank_unpaid == 0.0
+    _quoted(
+        "12.5 N over the last 20 s (12.7 N peak), 15° max attitude error",
+        "at t = 75.5 s, at 9.1 N, the governor stops", "its 15° cap at t = 120 s",
+        "settles at 12.5 N", "ends 0.22 m short", "(4.05 J of set-point energy",
+        "`E_ref` to 0.02 %", "(its\nlowest 1.04 J)", "idle for 16 s, against 82 s",
+        "(1.2e-8 J, 3.0e-9 of max\nH_cl)",
+    )  # fmt: skip
+    # without the governor: the tank alone retreats the set-point
+    res = _sim("wall-push-stiff", *OFF)
     s, d = res.summary(), res.to_pandas()
     _to_digits(d[d.t > 140].force_normal.mean(), "11.5")
     _to_digits(s["max_force_normal_N"], "13.0")
@@ -221,21 +275,11 @@ def test_the_wall_push_stiff_numbers():
     end = d.iloc[-1]
     _to_digits(end.x_d - end.ctrl_sp_9, "0.27")  # the virtual set-point's retreat
     _to_digits(s["time_saturated_s"][4], "82")  # rotor 5 at idle
-    _to_digits(s["energy_balance_residual_J"], "1.2e-8")
-    _to_digits(s["energy_balance_relative"], "2.6e-9")
-    _to_digits(end.ctrl_tank_ref, "3.43")
-    assert abs(end.ctrl_tank_ref / end.E_ref - 1.0) < 0.001  # "agrees ... to 0.1 %"
-    assert 0.1 - 1e-12 <= d.ctrl_tank.min() and d.ctrl_tank.max() <= 10.0 + 1e-12
     assert end.ctrl_tank_unpaid == 0.0
     _quoted(
-        "11.5 N over the last 20 s (13.0 N peak), 34° max attitude error",
-        "4.5 J by t = 97 s",
-        "ends 0.27 m short",
-        "sits at idle\nfor 82 s",
-        "(1.2e-8 J, 2.6e-9 of\nmax H_cl)",
-        "(3.43 J net at the end,",
-        "`E_ref` to 0.1 %",
-    )
+        "holds: 11.5 N over the last 20 s (13.0 N peak), 34° |", "4.5 J by t = 97 s",
+        "(it ends 0.27 m short)", "settles at\n11.5 N, with 34°",
+    )  # fmt: skip
 
 
 @pytest.mark.parametrize(
@@ -243,7 +287,9 @@ def test_the_wall_push_stiff_numbers():
     [
         ([], "8.1", "0.8", "11.5"),
         (PRIORITY, "7.8", "0.8", "11.5"),
-        (BOTH, "8.9", "0.8", "12.4"),
+        (BOTH, "0.19", "0.08", "0.21"),
+        (TANK, "0.18", "0.08", "0.24"),
+        (BOTH + OFF, "8.9", "0.8", "12.4"),
         (["vehicle.allocation=priority-force"], "7.9", None, None),
     ],
 )
@@ -260,8 +306,13 @@ def test_the_stronger_wind_drifts(over, seed3, lo, hi):
     if not over:  # the section on the wind quotes the paper's controller over seeds 0-7
         _to_digits(max(drift[k] for k in range(8)), "10.8")
         _quoted("drifts 0.8–10.8 m over\n  seeds 0–7")
+    if over == BOTH:  # what it gives up: roll, by the yield
+        yielded = [_sim("tilted-hover", *WIND, *over, f"seed={k}").to_pandas() for k in seeds]
+        _to_digits(max(np.degrees(d.ctrl_att_yield.max()) for d in yielded), "9.0")
     _quoted("drifts 8.1 m (seeds 0–11: 0.8–11.5 m) | 7.8 m (0.8–11.5 m); `priority-force`: "
-            "7.9 m | — | 8.9 m (0.8–12.4 m)")  # fmt: skip
+            "7.9 m | 0.18 m (0.08–0.24 m) | **0.19 m (seeds 0–11: 0.08–0.21 m)**, yielding at "
+            "most 9.0° of roll | 8.9 m (0.8–12.4 m) |",
+            "the position holds within 0.21 m over the twelve seeds")  # fmt: skip
 
 
 def test_the_contact_loss_table():

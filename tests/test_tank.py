@@ -149,29 +149,29 @@ def _ledger_residual(d, T0):
 
 
 def test_wall_push_stiff_stays_at_the_force_limit_with_the_tank_in_bounds():
-    """The built-in wall-push-stiff (K_t = 20, tank, priority) over its full 160 s:
-    it does not diverge, the force settles near the limit, the tank stays in
-    [T_min, T_max] and pays everything (no unpaid energy), its ledger closes, and
-    the exact energy balance closes as tightly as the paper's runs."""
+    """The built-in wall-push-stiff (K_t = 20, tank and its governor, priority) over
+    its full 160 s: it does not diverge, the force settles at the governor's limit,
+    the tank stays in [T_min, T_max] and pays everything (no unpaid energy), its
+    ledger closes, and the exact energy balance closes as tightly as the paper's runs."""
     res, sim = _run("wall-push-stiff")
     assert res.ok, res.reason()
     d = res.to_pandas()
-    # a spec ([T_min, T_max]) to round-off; observed [0.1 + 4.5e-11, 5.02] J
+    # a spec ([T_min, T_max]) to round-off; observed [1.04, 5.02] J
     assert d.ctrl_tank.min() >= 0.1 - 1e-12 and d.ctrl_tank.max() <= 10.0 + 1e-12
     assert d.ctrl_tank_unpaid.iloc[-1] == 0.0
     # the ledger is a sum of the logged flows: round-off over 16 000 ticks, observed 4.3e-14 J
     assert _ledger_residual(d, 5.0) < 4e-13
     late = d[d.t > 140]
-    # README: the force settles at 11.5 N (the static limit is ~9.6 N at level
-    # attitude); seeded, deterministic: observed mean 11.48 N
-    assert 11.3 < late.force_normal.mean() < 11.7
-    assert late.force_normal.min() > 5.0  # a spec, contact is kept; observed min 11.2 N
+    # README: the force settles at 12.5 N (the static limit is ~9.6 N at level
+    # attitude, more with the 15° yield); seeded, deterministic: observed mean 12.54 N
+    assert 12.3 < late.force_normal.mean() < 12.8
+    assert late.force_normal.min() > 5.0  # a spec, contact is kept; observed min 12.4 N
     s = res.summary()
-    # RKMK4 at h = 1 ms; README: 1.2e-8 J, 2.6e-9 of max H_cl; observed 2.6e-9
+    # RKMK4 at h = 1 ms; README: 1.2e-8 J, 3.0e-9 of max H_cl; observed 3.0e-9
     assert s["energy_balance_relative"] < 1e-8
     # the tank's estimate of the set-point energy agrees with the loop's exact E_ref
-    # (README: to 0.1 %; estimate against truth, noise and latency apart); observed 0.093 %
-    assert d.ctrl_tank_ref.iloc[-1] == pytest.approx(d.E_ref.iloc[-1], rel=3e-3)
+    # (README: to 0.02 %; estimate against truth, noise and latency apart); observed 0.017 %
+    assert d.ctrl_tank_ref.iloc[-1] == pytest.approx(d.E_ref.iloc[-1], rel=1e-3)
 
 
 def test_without_the_tank_and_priority_the_stiff_push_diverges():
@@ -268,8 +268,10 @@ def test_latency_that_diverges_the_paper_s_loop_is_held_by_the_tank(latency):
     # observed 0.26 % / 0.15 %)
     assert (d[d.t > 40].force_normal <= 0.5).mean() < 0.01
     assert d.ctrl_beta.min() < 0.5  # a guard: the damping was scaled down (to 0.1)
-    # README: ~10 N at the plateau; observed 10.00 / 10.03 N (seeded, deterministic)
-    assert 9.8 < d[d.t > 140].force_normal.mean() < 10.3
+    # the governor holds the push where its static demand reaches the rotors' limit
+    # less the 0.2 N margin (the commanded 10.2 N is beyond the ~9.6 N they give):
+    # observed 9.43 / 9.56 N (seeded, deterministic)
+    assert 9.2 < d[d.t > 140].force_normal.mean() < 9.8
     # RKMK4 at h = 1 ms with the motor transients latency excites: observed 1.3e-7 / 9.3e-8
     assert res.summary()["energy_balance_relative"] < 1e-6
 
@@ -351,3 +353,176 @@ def test_delay_beyond_the_history_is_refused():
     eb = EBPBC(K_t=[12] * 3, K_o=[1, 2, 3], K_d=[1] * 6, mass=1.5)
     with pytest.raises(ValueError, match="tank delay must be a whole number"):
         TankEBPBC(ebpbc=eb, observer=Observer(delay=MAX_DELAY_TICKS + 1))
+
+
+# ------------------------------------------------------------ the governor
+def _rot(axis, th):
+    """Rodrigues' rotation by th about the unit axis (numpy, from its formula)."""
+    k = np.asarray(axis, dtype=float)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+
+
+def _demand(veh, R_D, p_D, pos, k, m_hat, r_E, margin=0.2):
+    """The static demand of docs/model.md §3.8 from its hand derivation: at rest
+    with Ψ_CS at ``pos`` and the set-point's attitude R_D, an isotropic spring k
+    pulls with f = −k ξ, ξ = R_Dᵀ (pos − p_D), through the lever r_E of Ψ_CS, and
+    gravity is compensated at the CoM; λ = pinv(M) W (numpy's pseudo-inverse).
+    Returns the largest violation of the thrust box less the margin, and the
+    demand's force in the world frame."""
+    from phuav.model.constants import GRAVITY
+
+    f_s = -k * (R_D.T @ (pos - p_D))
+    f = f_s + m_hat * GRAVITY * R_D.T @ np.array([0.0, 0.0, 1.0])
+    W = np.concatenate([np.cross(r_E, f_s), f])
+    lam = np.linalg.pinv(veh.allocation_matrix) @ W
+    v = max(np.max(veh.thrust_min + margin - lam), np.max(lam - veh.thrust_max + margin))
+    return v, R_D @ f
+
+
+def _pose(row, name):
+    R = np.array([row[f"ctrl_{name}_{j}"] for j in range(9)]).reshape(3, 3)
+    return R, np.array([row[f"ctrl_{name}_{9 + j}"] for j in range(3)])
+
+
+@pytest.fixture(scope="module")
+def stiff50():
+    return _run("wall-push-stiff", **{"controller.K_t": "[50,50,50]"})
+
+
+def test_the_governor_s_demand_is_the_hand_derived_static_wrench(stiff50):
+    """The logged ``gov_v`` at every 50th tick of the K_t = 50 N/m push (noisy
+    estimate, the governor active from t ≈ 48 s on) against the hand derivation:
+    the estimated pose the tick saw (``ctrl_prev``), the virtual set-point it
+    started from (the tick before's ``ctrl_sp``).  Double round-off of a 20 N
+    wrench through a 6x6 inverse, observed 7.3e-14 N."""
+    res, sim = stiff50
+    d = res.to_pandas()
+    veh = sim.vehicles[0]
+    r_E = veh.H_B_CS_tip[:3, 3]
+    assert np.array_equal(veh.H_B_CS_tip[:3, :3], np.eye(3))  # Ψ_CS has Ψ_B's axes
+    worst, active = 0.0, 0
+    for i in range(1, len(d), 50):
+        row, before = d.iloc[i], d.iloc[i - 1]
+        R, p = _pose(row, "prev")
+        R_D, p_D = _pose(before, "sp")
+        v, _ = _demand(veh, R_D, p_D, p + R @ r_E, 50.0, veh.mass, r_E)
+        worst = max(worst, abs(v - row.ctrl_gov_v))
+        active += bool(row.ctrl_gov_s < 1.0)
+    assert worst < 5e-13
+    assert active > 100  # a guard: the governor held the set-point (observed 223 of 320)
+
+
+def test_a_stiff_spring_is_held_at_the_force_limit(stiff50):
+    """Issue [2/6] item 5: K_t = 50 N/m (42 N asked at the end of the ramp) pushes
+    at the force limit and stays there.  The governor stops the virtual set-point
+    where its static demand is at the limit (gov_v within noise of 0 against the
+    ±3.5 N it spans on the way), the yield pitches the push by its 15° cap, and
+    the force plateaus above the ~9.6 N of the level attitude."""
+    res, _ = stiff50
+    assert res.ok, res.reason()
+    d = res.to_pandas()
+    late = d[d.t > 100]
+    # the set-point's demand held at the margin: the estimate's noise at 50 N/m
+    # moves it by ~0.03 N; observed 0.05–0.15 N
+    assert late.ctrl_gov_v.abs().max() < 0.3
+    assert late.ctrl_gov_s.max() == 0.0  # the commanded ramp is held back throughout
+    # the yield at its cap, 15° (a spec, to round-off)
+    assert np.degrees(late.ctrl_att_yield).min() == pytest.approx(15.0, abs=1e-9)
+    # README: 12.7 N; deterministic (seeded): observed mean 12.74 N
+    assert 12.5 < late.force_normal.mean() < 13.1
+    assert late.force_normal.std() < 0.2  # a plateau, not a bounce (observed 0.04 N)
+    assert d.ctrl_tank.min() >= 0.1 - 1e-12 and d.ctrl_tank_unpaid.iloc[-1] == 0.0
+    assert _ledger_residual(d, 5.0) < 4e-13  # round-off over 16 000 ticks; observed 3.8e-14
+    # RKMK4 at h = 1 ms; observed 2.4e-7 of max H_cl (the issue's bound: 1e-6)
+    assert res.summary()["energy_balance_relative"] < 1e-6
+
+
+def test_the_yield_is_the_smallest_turn_that_makes_the_demand_feasible():
+    """The ideal tilted hover at 25° in a steady 1 m/s wind (no gusts): at the
+    margin rotors 1 and 4 cannot push back, the yield settles, and it is the root
+    of the hand-derived demand's violation v(θ) = 0 along the turn of the thrust
+    axis toward the demand's force (scipy's brentq; the controller bisects to
+    2⁻²⁴ of the 15° cap, 1.6e-8 rad); the position error is the drag over the
+    spring, (c₁ w + c₂ w²)/K_t, as an unsaturated spring holds it."""
+    from scipy.optimize import brentq
+
+    res, sim = _run("tilted-hover", **{
+        "ideal": "true", "environment.wind.mean": "[0,-1.0,0]",
+        "environment.wind.gust_std": "0.0", "controller.tank.enabled": "true",
+        "vehicle.allocation": "priority",
+    })  # fmt: skip
+    assert res.ok, res.reason()
+    d = res.to_pandas()
+    veh = sim.vehicles[0]
+    row, before = d.iloc[-1], d.iloc[-2]
+    R_r = _rot([1.0, 0.0, 0.0], np.radians(25.0))  # the commanded attitude
+    _, p = _pose(row, "prev")
+    _, p_D = _pose(before, "sp")
+    zero = np.zeros(3)
+    v0, f_w = _demand(veh, R_r, p_D, p, 12.0, veh.mass, zero)
+    assert v0 > 0.0  # a guard: infeasible at the commanded attitude (observed 0.30 N)
+    n = np.cross(R_r[:, 2], f_w)
+    n /= np.linalg.norm(n)
+    theta = brentq(lambda th: _demand(veh, _rot(n, th) @ R_r, p_D, p, 12.0, veh.mass, zero)[0],
+                   0.0, np.radians(15.0), xtol=1e-14)  # fmt: skip
+    np.testing.assert_allclose([row[f"ctrl_att_axis_{j}"] for j in range(3)], n, atol=1e-12)
+    assert row.ctrl_att_yield == pytest.approx(theta, abs=1e-7)  # observed 1.1e-8 rad
+    assert row.ctrl_att_yield == before.ctrl_att_yield  # settled
+    drag = 0.4 * 1.0 + 0.06 * 1.0**2  # the scenario's drag coefficients
+    # the spring's static balance against the drag: observed to 6e-17 m
+    assert row.y - row.y_d == pytest.approx(-drag / 12.0, abs=1e-14)
+
+
+def test_the_stronger_wind_is_held_within_a_metre():
+    """Issue [2/6] item 5: the tilted hover at 25° in 0.5 m/s of wind and 0.5 m/s
+    of gusts, seeds 0–11, with the tank and the priority allocation: every seed
+    drifts less than 1 m (observed 0.08–0.21 m; the paper's controller 0.8–11.5 m),
+    by giving up attitude (the yield, observed at most 9.0°, within its 15° cap)."""
+    worst, most = 0.0, 0.0
+    for seed in range(12):
+        res, _ = _run("tilted-hover", seed=str(seed), **{
+            "environment.wind.mean": "[0,-0.5,0]", "environment.wind.gust_std": "0.5",
+            "controller.tank.enabled": "true", "vehicle.allocation": "priority",
+        })  # fmt: skip
+        assert res.ok, res.reason()
+        worst = max(worst, res.summary()["max_position_error_m"])
+        most = max(most, float(np.degrees(res.to_pandas().ctrl_att_yield.max())))
+    assert worst < 1.0
+    assert 0.0 < most <= 15.0 + 1e-9
+
+
+def test_a_retreat_that_cannot_cover_the_deficit_refills_the_tank_to_its_floor():
+    """docs/model.md §3.8: when even a full retreat (V* = 0) releases less than the
+    deficit, the rest is booked as ``tank_unpaid`` and T is T_min, so the ledger
+    still closes.  A push that the sampled loop loses (wall-push-stiff pitched by
+    a 20° yield with 30 ms of latency: it diverges at t ≈ 141 s) drives the tank
+    there: the ledger closes to round-off of the thousands of joules it books,
+    and the tank is never below T_min."""
+    res, _ = _run("wall-push-stiff", **{
+        "sensing.latency": "0.03", "controller.tank.max_yield_deg": "20",
+    })  # fmt: skip
+    assert not res.ok  # a guard: the run this test needs (observed: diverged, 141.4 s)
+    d = res.to_pandas()
+    assert d.ctrl_tank_unpaid.iloc[-1] > 100.0  # a guard (observed 7.4e3 J)
+    # round-off of sums of ~7e3 J over 14 000 ticks; observed 3.8e-10 J (5e-14 of
+    # what it books; the refill this test checks would be off by the deficit)
+    assert _ledger_residual(d, 5.0) < 3e-9
+    assert d.ctrl_tank.min() >= 0.1 - 1e-12
+
+
+def test_governor_parameters_are_validated():
+    from phuav.app.schema import ScenarioError
+    from phuav.control.ebpbc import EBPBC
+    from phuav.control.tank import Governor
+
+    eb = EBPBC(K_t=[12] * 3, K_o=[1, 2, 3], K_d=[1] * 6, mass=1.5)
+    v = Hexarotor.betax()
+    with pytest.raises(ValueError, match="tank governor margin must be in"):
+        TankEBPBC(ebpbc=eb, governor=Governor(v, margin=9.0))
+    with pytest.raises(ValueError, match="max_yield_deg must be an angle in"):
+        TankEBPBC(ebpbc=eb, governor=Governor(v, max_yield_deg=120.0))
+    with pytest.raises(ValueError, match="yield_rate_deg must be a rate"):
+        TankEBPBC(ebpbc=eb, governor=Governor(v, yield_rate_deg=float("nan")))
+    with pytest.raises(ScenarioError, match="controller.tank.margin"):
+        load_scenario("wall-push-stiff", overrides=["controller.tank.margin=-1"])

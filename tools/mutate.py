@@ -169,6 +169,17 @@ MUTATIONS = [
     M("minjerk_coefficient", "model/reference.py", "c3 = (20.0 * h - (8.0 * v1",
       "c3 = (21.0 * h - (8.0 * v1", "a wrong quintic coefficient (min-jerk segments)",
       ("tests/test_trajectory.py",)),
+    # --------------------------------------------------------- the tank's governor
+    M("governor_margin_sign", "control/tank.py",
+      "v = max(v, p[o + AL.lo] + m - lam, lam - p[o + AL.hi] + m)",
+      "v = max(v, p[o + AL.lo] - m - lam, lam - p[o + AL.hi] - m)",
+      "the governor's margin taken as slack (its sign)", ("tests/test_tank.py",)),
+    M("yield_turns_away", "control/tank.py", "_cross_into(z, f, n)", "_cross_into(f, z, n)",
+      "the yield turns the thrust axis away from the needed force", ("tests/test_tank.py",)),
+    M("unpaid_not_refilled", "control/tank.py",
+      "    T += xn[X.tank_unpaid] - x[X.tank_unpaid]\n", "",
+      "a retreat's uncovered deficit booked but the tank not refilled to T_min",
+      ("tests/test_tank.py",)),
 ]  # fmt: skip
 
 #: the short form: one mutation per area, each with a test that needs no loop compile

@@ -422,10 +422,16 @@ def has_tank(result) -> bool:
 def plot_tank(result, vehicle: int = 0):
     """The energy tank (docs/model.md §3.8): contact force and PWM (top), the
     tank's level against its bounds, its cumulative flows with their signs in
-    the ledger, and the set-point the controller uses against the commanded one."""
+    the ledger, the set-point the controller uses against the commanded one, and,
+    when its governor acted, the attitude's yield and the share of the commanded
+    move the governor let through."""
     df = result.to_pandas(vehicle)
     n = result.meta.get("n_rotors", 6)
-    fig, (a0, a1, a2, a3) = _figure(4, 2.2)
+    governed = "ctrl_att_yield" in df and (
+        df["ctrl_att_yield"].abs().max() > 0 or df["ctrl_gov_s"].min() < 1.0
+    )
+    fig, axes = _figure(5 if governed else 4, 2.2)
+    a0, a1, a2, a3 = axes[:4]
     if "force_normal" in df and df["force_normal"].abs().max() > 0:
         a0.plot(df["t"], df["force_normal"], lw=1.2, color="k", label="contact force [N]")
         a0.set_ylabel("Normal force [N]")
@@ -448,16 +454,31 @@ def plot_tank(result, vehicle: int = 0):
     a2.set_ylabel("Cumulative flow [J]")
     a2.legend(fontsize=7, loc="upper left", title="sign in the tank's ledger", title_fontsize=7)
     a2.grid(alpha=0.3)
+    limited = "tank- and governor" if governed else "tank"
+    moved = [a for j, a in enumerate("xyz")
+             if df[f"{a}_d"].std() > 0 or df[f"ctrl_sp_{9 + j}"].std() > 0]  # fmt: skip
     for j, axis in enumerate("xyz"):
-        col = f"ctrl_sp_{9 + j}"
-        if df[f"{axis}_d"].std() > 0 or df[col].std() > 0:
-            c = _ROTOR_COLORS[j]
+        c = _ROTOR_COLORS[j]
+        if axis in moved:
             a3.plot(df["t"], df[f"{axis}_d"], lw=1.0, color=c, ls="--", label=f"{axis} commanded")
-            a3.plot(df["t"], df[col], lw=1.3, color=c, label=f"{axis} virtual (tank-limited)")
-    a3.set_ylabel(f"{_cs_name(result)} set-point [m]")
+            a3.plot(df["t"], df[f"ctrl_sp_{9 + j}"], lw=1.3, color=c,
+                    label=f"{axis} virtual ({limited}-limited)")  # fmt: skip
+        elif not moved:  # a set-point that holds: how far the vehicle is from it
+            a3.plot(df["t"], df[f"{axis}_cs"] - df[f"{axis}_d"], lw=1.1, color=c,
+                    label=f"{axis} actual − set-point")  # fmt: skip
+    a3.set_ylabel(f"{_cs_name(result)} " + ("set-point [m]" if moved else "position error [m]"))
     a3.legend(fontsize=8, loc="upper left")
     a3.grid(alpha=0.3)
-    a3.set_xlabel("Time [s]")
+    if governed:
+        a4 = axes[4]
+        a4.plot(df["t"], np.degrees(df["ctrl_att_yield"]), lw=1.3, color="tab:purple")
+        a4.set_ylabel("Attitude yield [deg]", color="tab:purple")
+        a4b = a4.twinx()
+        a4b.plot(df["t"], df["ctrl_gov_s"], lw=0.8, color="tab:gray")
+        a4b.set_ylabel("Move let through", color="tab:gray")
+        a4b.set_ylim(-0.05, 1.05)
+        a4.grid(alpha=0.3)
+    axes[-1].set_xlabel("Time [s]")
     fig.suptitle(_title(result, "energy tank"))
     return fig
 

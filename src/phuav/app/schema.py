@@ -118,6 +118,12 @@ class TankCfg(_Model):
     tank's state away from zero (and the controller able to retreat); ``max``
     10 J (twice ``initial``) caps what damping can refill, so a long run cannot
     hoard energy and release it at once (a contact loss).
+
+    The governor (docs/model.md §3.8): ``margin`` 0.2 N is 1.2 % of the rotors'
+    thrust range and eight times what the estimate's position noise moves the
+    demand at K_t = 50 N/m; ``max_yield_deg`` 15° covers the stronger wind of
+    the README (at most 9°) while a push pitched by 20° with 30 ms of latency is
+    lost; ``yield_rate_deg`` 10°/s is fast beside the attitude loop's ~4.5 s.
     """
 
     enabled: Bool = Field(
@@ -126,6 +132,14 @@ class TankCfg(_Model):
     initial: Num = Field(5.0, gt=0, description="J, tank energy at t = 0")
     min: Num = Field(0.1, gt=0, description="J, lowest tank energy (T_min > 0)")
     max: Num = Field(10.0, gt=0, description="J, highest tank energy (more is spilled)")
+    governor: Bool = Field(
+        True,
+        description="keep the set-point's static demand within the thrust limits: "
+        "yield its attitude, hold its advance (docs/model.md §3.8)",
+    )
+    margin: Num = Field(0.2, ge=0, description="N, thrust the governor keeps clear of each limit")
+    max_yield_deg: Num = Field(15.0, ge=0, le=90, description="deg, the attitude's largest yield")
+    yield_rate_deg: Num = Field(10.0, ge=0, description="deg/s, the yield's fastest change")
 
 
 class ForceCfg(_Model):
@@ -705,7 +719,7 @@ def build(sc: Scenario):
             "variable stiffness runs through the tank's regulation law); drop one of them"
         )
     if c.tank.enabled or stiffness is not None:
-        from phuav.control.tank import MAX_DELAY_TICKS, Observer, TankEBPBC
+        from phuav.control.tank import MAX_DELAY_TICKS, Governor, Observer, TankEBPBC
 
         ticks = int(round(sc.sensing.latency * sc.timing.control_rate))
         if ticks > MAX_DELAY_TICKS and c.tank.enabled:
@@ -720,6 +734,8 @@ def build(sc: Scenario):
             stiffness=stiffness, enforce=c.tank.enabled, H_ID0=ref(0.0),
             # a watching tank's observer is only reported: its delay may be clipped
             observer=Observer(min(ticks, MAX_DELAY_TICKS), 0.0 if sc.ideal else v.tau_m),
+            governor=Governor(nominal or veh, c.tank.margin, c.tank.max_yield_deg,
+                              c.tank.yield_rate_deg) if c.tank.governor else None,
         )  # fmt: skip
     if c.force.enabled:
         from phuav.control.force import ForceEBPBC

@@ -45,13 +45,22 @@ from phuav.control.ebpbc import (
 )
 from phuav.control.ebpbc import PARAMS as EB
 from phuav.control.interface import ControllerSpec, compile_controller, input_arrays
-from phuav.lie.se3 import _inv_into, _mul4_into, _se3_exp_into, _se3_log_into
+from phuav.lie.se3 import (
+    _cross_into,
+    _inv_into,
+    _mul4_into,
+    _se3_exp_into,
+    _se3_log_into,
+    _so3_exp_into,
+)
 from phuav.model.checks import matrix, require_positive_definite
+from phuav.model.vehicle import AL, ALLOCATION, MAX_PRIORITY_ROTORS, allocation_rows
 
 __all__ = [
     "TankEBPBC",
     "Observer",
     "Passivity",
+    "Governor",
     "TANK_STATE",
     "TANK_PARAMS",
     "MAX_STIFFNESS_KEYFRAMES",
@@ -69,6 +78,9 @@ GEN_WINDOW = 0.9
 #: Longest sensing latency, in controller ticks, the passivity observer pairs for.
 MAX_DELAY_TICKS = 4
 _HIST = MAX_DELAY_TICKS + 1
+#: Most rotors the governor's allocation model holds (as the priority allocation).
+MAX_GOV_ROTORS = MAX_PRIORITY_ROTORS
+_ALW = ALLOCATION.size
 
 #: The tank controller's parameters: the EB-PBC's block, then the tank's.
 TANK_PARAMS = Layout(
@@ -89,6 +101,13 @@ TANK_PARAMS = Layout(
         ("k_t", MAX_STIFFNESS_KEYFRAMES, "s", "their times (increasing)"),
         ("k_Kt", 9 * MAX_STIFFNESS_KEYFRAMES, "N/m", "K_t at each, row-major"),
         ("k_Ko", 9 * MAX_STIFFNESS_KEYFRAMES, "N m/rad", "K_o at each, row-major"),
+        ("gov", 1, "flag", "1: the feasibility governor and the attitude yield are on"),
+        ("margin", 1, "N", "thrust kept clear of each rotor's limits by the governor"),
+        ("yield_max", 1, "rad", "largest yield of the attitude set-point"),
+        ("yield_rate", 1, "rad/s", "fastest change of the yield"),
+        ("n_rot", 1, "", "rotors in the governor's allocation model"),
+        ("alloc", _ALW * MAX_GOV_ROTORS, "m, 1, N",
+         "the flight stack's allocation rows (phuav.model.vehicle.ALLOCATION)"),
     ],
 )  # fmt: skip
 P_ = TANK_PARAMS.idx
@@ -122,6 +141,16 @@ TANK_STATE = Layout(
         ("gen", 1, "J", "the observer's recent generation: leaky sum of E_mis"),
         ("t_prev", 1, "s", "last tick's time"),
         ("armed", 1, "flag", "1 after the first tick"),
+        (
+            "gov_v",
+            1,
+            "N",
+            "the set-point's static demand: its largest thrust-limit "
+            "violation (≤ 0: feasible with the margin)",
+        ),
+        ("gov_s", 1, "", "the fraction of the set-point's move the governor let through"),
+        ("att_yield", 1, "rad", "the attitude set-point's yield"),
+        ("att_axis", 3, "", "its axis (world frame, unit)"),
     ],
 )
 X = TANK_STATE.idx
@@ -223,9 +252,9 @@ End = namedtuple("End", ["HD", "Kt", "Ko"])
 
 
 @core
-def _move_cost(p, H, mv, s, end):
-    """H_p at pose H after the fraction s of the move ``mv`` (its state into ``end``):
-    set-point ``HD0 exp(s xi)``, stiffness ``(1 − s) K0 + s K1``."""
+def _move_state(mv, s, end):
+    """The state after the fraction s of the move ``mv``, into ``end``: set-point
+    ``HD0 exp(s xi)``, stiffness ``(1 − s) K0 + s K1``."""
     u = local(6)
     for j in range(6):
         u[j] = s * mv.xi[j]
@@ -235,6 +264,12 @@ def _move_cost(p, H, mv, s, end):
     for j in range(9):
         end.Kt[j] = (1.0 - s) * mv.Kt0[j] + s * mv.Kt1[j]
         end.Ko[j] = (1.0 - s) * mv.Ko0[j] + s * mv.Ko1[j]
+
+
+@core
+def _move_cost(p, H, mv, s, end):
+    """H_p at pose H after the fraction s of the move ``mv`` (its state into ``end``)."""
+    _move_state(mv, s, end)
     c = local(EB_SIZE)
     _eb_block(p, end.Kt, end.Ko, c)
     return _ebpbc_potential(c, H, end.HD)
@@ -263,6 +298,155 @@ def _push(x, off, w):
         x[off + j] = x[off + j - 6]
     for j in range(6):
         x[off + j] = w[j]
+
+
+# ------------------------------------------------ the feasibility governor
+@core
+def _static_violation(p, Kt, Ko, pos, HD, f_w):
+    """The static demand of the set-point ``HD`` (docs/model.md §3.8, the governor):
+    the wrench (36) that holds the vehicle at rest with Ψ_CS at ``pos`` and the
+    set-point's attitude, against the spring (stiffness Kt, Ko) toward HD and
+    gravity.  Returns its largest violation of the thrust box less the margin,
+    max_k max(λ_min,k + m − λ_k, λ_k − λ_max,k + m) with λ = M⁺ W (N; ≤ 0:
+    feasible); its force in the world frame goes into ``f_w``."""
+    c = local(EB_SIZE)
+    _eb_block(p, Kt, Ko, c)
+    Hcs = local((4, 4))
+    for a in range(4):
+        for b in range(4):
+            Hcs[a, b] = HD[a, b]
+    for a in range(3):
+        Hcs[a, 3] = pos[a]
+    HcsB = local((4, 4))
+    for a in range(4):
+        for b in range(4):
+            HcsB[a, b] = p[P_.eb + E_.H_CS_B + 4 * a + b]
+    H = local((4, 4))
+    _mul4_into(Hcs, HcsB, H)
+    zero = local(6)
+    for j in range(6):
+        zero[j] = 0.0
+    W = local(6)
+    _ebpbc_wrench_into(c, H, zero, HD, W)
+    for a in range(3):
+        f_w[a] = H[a, 0] * W[3] + H[a, 1] * W[4] + H[a, 2] * W[5]
+    m = p[P_.margin]
+    v = -math.inf
+    for k in range(int(p[P_.n_rot])):
+        o = P_.alloc + _ALW * k
+        lam = 0.0
+        for j in range(6):
+            lam += p[o + AL.M_pinv + j] * W[j]
+        v = max(v, p[o + AL.lo] + m - lam, lam - p[o + AL.hi] + m)
+    return v
+
+
+@core
+def _yielded(Rr, axis, th, HD):
+    """HD[:3, :3] = exp(th axis~) Rr: the attitude set-point yielded (the rest kept)."""
+    w = local(3)
+    for a in range(3):
+        w[a] = th * axis[a]
+    Q = local((3, 3))
+    _so3_exp_into(w, Q)
+    for a in range(3):
+        for b in range(3):
+            HD[a, b] = Q[a, 0] * Rr[0, b] + Q[a, 1] * Rr[1, b] + Q[a, 2] * Rr[2, b]
+
+
+@core
+def _yield_tick(inp, p, x, pos, HD0, Href, xn, Rt):
+    """The attitude yield of the tick (docs/model.md §3.8): the smallest rotation
+    of the commanded attitude, about the axis that turns the thrust axis toward the
+    static demand's force, that makes the demand feasible at the virtual set-point's
+    position (at most ``yield_max``); the state's yield moves toward it at
+    ``yield_rate``.  The yielded attitude goes into ``Rt``; returns the violation
+    at the virtual set-point as it stands (``gov_v``)."""
+    Kt = x[X.Kt : X.Kt + 9]
+    Ko = x[X.Ko : X.Ko + 9]
+    f = local(3)
+    v_now = _static_violation(p, Kt, Ko, pos, HD0, f)
+    HD = local((4, 4))
+    for a in range(4):
+        for b in range(4):
+            HD[a, b] = HD0[a, b]
+    for a in range(3):
+        for b in range(3):
+            HD[a, b] = Href[a, b]
+    v0 = _static_violation(p, Kt, Ko, pos, HD, f)
+    want = 0.0
+    axis = local(3)
+    for a in range(3):
+        axis[a] = x[X.att_axis + a]
+    if v0 > 0.0:
+        # the thrust axis (body z) of the vehicle at the commanded attitude
+        z = local(3)
+        for a in range(3):
+            z[a] = 0.0
+            for b in range(3):
+                z[a] += HD[a, b] * p[P_.eb + E_.H_CS_B + 4 * b + 2]
+        n = local(3)
+        _cross_into(z, f, n)
+        sn = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+        cs = z[0] * f[0] + z[1] * f[1] + z[2] * f[2]
+        if sn > 1e-9 * (abs(cs) + sn):
+            cap = min(math.atan2(sn, cs), p[P_.yield_max])
+            for a in range(3):
+                n[a] /= sn
+            _yielded(Href, n, cap, HD)
+            v_cap = _static_violation(p, Kt, Ko, pos, HD, f)
+            if v_cap < v0:
+                for a in range(3):
+                    axis[a] = n[a]
+                if v_cap > 0.0:
+                    want = cap
+                else:  # the smallest feasible yield, by bisection
+                    good = cap
+                    bad = 0.0
+                    for _ in range(BISECTIONS):
+                        mid = 0.5 * (good + bad)
+                        _yielded(Href, n, mid, HD)
+                        if _static_violation(p, Kt, Ko, pos, HD, f) <= 0.0:
+                            good = mid
+                        else:
+                            bad = mid
+                    want = good
+    dt = max(inp.t - x[X.t_prev], 0.0) if x[X.armed] > 0.5 else 0.0
+    step = p[P_.yield_rate] * dt
+    th = x[X.att_yield]
+    th += min(max(want - th, -step), step)
+    xn[X.att_yield] = th
+    for a in range(3):
+        xn[X.att_axis + a] = axis[a]
+    _yielded(Href, axis, th, HD)
+    for a in range(3):
+        for b in range(3):
+            Rt[a, b] = HD[a, b]
+    return v_now
+
+
+@core
+def _governed(p, pos, mv, end):
+    """The largest fraction s of the move ``mv`` whose static demand violates the
+    thrust box by no more than at s = 0 (or not at all), by bisection from s = 0
+    (docs/model.md §3.8, the governor); the move's state at s stays in ``end``."""
+    f = local(3)
+    _move_state(mv, 0.0, end)
+    bound = max(_static_violation(p, end.Kt, end.Ko, pos, end.HD, f), 0.0)
+    _move_state(mv, 1.0, end)
+    if _static_violation(p, end.Kt, end.Ko, pos, end.HD, f) <= bound:
+        return 1.0
+    good = 0.0
+    bad = 1.0
+    for _ in range(BISECTIONS):
+        mid = 0.5 * (good + bad)
+        _move_state(mv, mid, end)
+        if _static_violation(p, end.Kt, end.Ko, pos, end.HD, f) <= bound:
+            good = mid
+        else:
+            bad = mid
+    _move_state(mv, good, end)
+    return good
 
 
 @core
@@ -346,13 +530,42 @@ def _observe(inp, p, x, H, xn):
 
 
 @core
+def _potential_with(p, H, HD, Kt, Ko):
+    """H_p (33) at pose H of the spring toward HD with stiffness Kt, Ko."""
+    c = local(EB_SIZE)
+    _eb_block(p, Kt, Ko, c)
+    return _ebpbc_potential(c, H, HD)
+
+
+@core
+def _one_move(p, H, mv, V0, T, xn, retreat, end):
+    """The move ``mv`` of the virtual spring (V0 its potential at s = 0) paid from
+    the tank at energy T: cut short where the tank would fall below T_min, or
+    (``retreat``) the smallest retreat that refills it to T_min; its state into
+    ``end``; returns its cost, the spring energy it injects (a deficit that even a
+    full retreat cannot cover is added to ``tank_unpaid``)."""
+    T_min = p[P_.T_min]
+    if retreat:
+        need = T_min - T
+        if V0 <= need:  # all of the spring's energy is not enough
+            cost = _move_cost(p, H, mv, 1.0, end) - V0
+            xn[X.tank_unpaid] += need + cost  # the tank is refilled to T_min by it
+            return cost
+        return _bisect(p, H, mv, V0, -need, end, False)  # releases `need`
+    cost = _move_cost(p, H, mv, 1.0, end) - V0
+    budget = T - T_min
+    if p[P_.enforce] > 0.5 and cost > budget:
+        cost = _bisect(p, H, mv, V0, max(budget, 0.0), end, True)
+    return cost
+
+
+@core
 def _tank_update(inp, p, x, W, xn):
     """The tank controller's tick (docs/model.md §3.8)."""
     for j in range(x.shape[0]):
         xn[j] = x[j]
     H, _, Href = input_arrays(inp)
     T = _observe(inp, p, x, H, xn)
-    T_min = p[P_.T_min]
     enforce = p[P_.enforce] > 0.5
     HD0 = local((4, 4))
     _pose_from(x, X.sp, HD0)
@@ -364,7 +577,7 @@ def _tank_update(inp, p, x, W, xn):
     Kt1 = local(9)
     Ko1 = local(9)
     target = local((4, 4))
-    retreat = enforce and T < T_min
+    retreat = enforce and T < p[P_.T_min]
     if retreat:  # toward the estimated pose of Ψ_CS, stiffness kept
         Hcs = local((4, 4))
         for a in range(4):
@@ -379,24 +592,54 @@ def _tank_update(inp, p, x, W, xn):
             for b in range(4):
                 target[a, b] = Href[a, b]
         _commanded_stiffness(p, inp.t, Kt1, Ko1)
-    xi = local(6)
-    _log_between(HD0, target, xi)
-    mv = Move(HD0, xi, Kt0, Ko0, Kt1, Ko1)
     end = End(local((4, 4)), local(9), local(9))
-    if retreat:
-        need = T_min - T
-        if V0 <= need:  # all of the spring's energy is not enough
-            cost = _move_cost(p, H, mv, 1.0, end) - V0
-            xn[X.tank_unpaid] += need + cost
-            T = T_min - cost
-        else:  # the smallest retreat that releases `need`
-            cost = _bisect(p, H, mv, V0, -need, end, False)
-    else:
-        cost = _move_cost(p, H, mv, 1.0, end) - V0
-        budget = T - T_min
-        if enforce and cost > budget:
-            cost = _bisect(p, H, mv, V0, max(budget, 0.0), end, True)
+    gov = p[P_.gov] > 0.5
+    xi = local(6)
+    if retreat or not gov:
+        _log_between(HD0, target, xi)
+        cost = _one_move(p, H, Move(HD0, xi, Kt0, Ko0, Kt1, Ko1), V0, T, xn, retreat, end)
+        if gov:  # the retreat overrides the governor: nothing of the command goes through
+            f = local(3)
+            xn[X.gov_v] = _static_violation(p, Kt0, Ko0, target[:3, 3], HD0, f)
+            xn[X.gov_s] = 0.0
+    else:  # the governor: the attitude yield, then the governed move (docs/model.md §3.8)
+        pos = local(3)
+        Hcs = local((4, 4))
+        for a in range(4):
+            for b in range(4):
+                Hcs[a, b] = p[P_.eb + E_.H_B_CS + 4 * a + b]
+        _mul4_into(H, Hcs, target)
+        for a in range(3):
+            pos[a] = target[a, 3]
+        for a in range(4):
+            for b in range(4):
+                target[a, b] = HD0[a, b]
+        xn[X.gov_v] = _yield_tick(inp, p, x, pos, HD0, Href, xn, target)
+        # the yield: the set-point's attitude, at its position (what the tank can pay)
+        _log_between(HD0, target, xi)
+        cost = _one_move(p, H, Move(HD0, xi, Kt0, Ko0, Kt0, Ko0), V0, T, xn, False, end)
+        HD1 = local((4, 4))
+        for a in range(4):
+            for b in range(4):
+                HD1[a, b] = end.HD[a, b]
+                target[a, b] = end.HD[a, b]
+        for a in range(3):
+            target[a, 3] = Href[a, 3]
+        # then the position and stiffness, as far as the static demand stays feasible:
+        # the fraction s of the move, then that much of it paid from the tank
+        _log_between(HD1, target, xi)
+        s_gov = _governed(p, pos, Move(HD1, xi, Kt0, Ko0, Kt1, Ko1), end)
+        xn[X.gov_s] = s_gov
+        for j in range(6):
+            xi[j] *= s_gov
+        for j in range(9):
+            Kt1[j] = end.Kt[j]
+            Ko1[j] = end.Ko[j]
+        V1 = _potential_with(p, H, HD1, Kt0, Ko0)
+        mv = Move(HD1, xi, Kt0, Ko0, Kt1, Ko1)
+        cost += _one_move(p, H, mv, V1, T - cost, xn, False, end)
     T -= cost
+    T += xn[X.tank_unpaid] - x[X.tank_unpaid]
     xn[X.tank_ref] += cost
     _pose_to(end.HD, xn, X.sp)
     for j in range(9):
@@ -491,6 +734,31 @@ class Passivity:
     gen_max: float = 0.15
 
 
+@dataclass(frozen=True)
+class Governor:
+    """The feasibility governor and the attitude yield (docs/model.md §3.8).
+
+    Each tick the set-point's *static demand* (the wrench that would hold the
+    vehicle at rest where it is, at the set-point's attitude, against the spring)
+    is allocated with the flight stack's M⁺ and checked against the thrust limits
+    less ``margin``.  Its attitude yields, by at most ``max_yield_deg`` and at
+    ``yield_rate_deg`` per second, toward the smallest turn of the thrust axis
+    that makes the demand feasible; its position (and stiffness) moves toward the
+    commanded one only as far as the demand stays feasible (or no less feasible
+    than it is).  What each costs the spring is paid from the tank, as any move.
+
+    vehicle : the :class:`~phuav.model.vehicle.Multirotor` whose allocation the
+        flight stack runs (its M⁺ and thrust limits).
+    margin : N of thrust kept clear of each rotor's limits.
+    max_yield_deg, yield_rate_deg : the largest yield and its fastest change.
+    """
+
+    vehicle: object
+    margin: float = 0.2
+    max_yield_deg: float = 15.0
+    yield_rate_deg: float = 10.0
+
+
 class TankEBPBC:
     """The EB-PBC (36)–(40) with an energy tank and variable stiffness (docs/model.md §3.8).
 
@@ -508,10 +776,13 @@ class TankEBPBC:
     observer : :class:`Observer`, what the passivity observer knows of the loop
         (the sensing latency in ticks, the motor time constant).
     passivity : :class:`Passivity`, the passivity controller on the damping.
+    governor : :class:`Governor` (or None: no governor, no yield), what the
+        set-point may ask of the rotors.
     """
 
     def __init__(self, *, ebpbc: EBPBC, initial=5.0, min=0.1, max=10.0, stiffness=None,
-                 enforce=True, H_ID0=None, observer=None, passivity=None):  # fmt: skip
+                 enforce=True, H_ID0=None, observer=None, passivity=None,
+                 governor=None):  # fmt: skip
         if getattr(ebpbc, "inertia", None) is not None:
             raise ValueError(
                 "TankEBPBC: the tank's law is the regulation law; give it an EBPBC without "
@@ -577,8 +848,41 @@ class TankEBPBC:
             p[P_.k_t + i] = t
             p[P_.k_Kt + 9 * i : P_.k_Kt + 9 * i + 9] = Kt.ravel()
             p[P_.k_Ko + 9 * i : P_.k_Ko + 9 * i + 9] = Ko.ravel()
+        self.governor = governor
+        if governor is not None and self.enforce:
+            self._pack_governor(p, governor)
         p.setflags(write=False)
         self._p = p
+
+    @staticmethod
+    def _pack_governor(p, g: Governor):
+        v = g.vehicle
+        n = v.n_rotors
+        if n > MAX_GOV_ROTORS:
+            raise ValueError(f"tank governor: at most {MAX_GOV_ROTORS} rotors; the vehicle has {n}")
+        rows = allocation_rows(v.allocation_matrix, v.allocation_pinv, v.thrust_min,
+                               v.thrust_max)  # fmt: skip
+        margin = float(g.margin)
+        span = float(np.min(v.thrust_max - v.thrust_min))
+        if not (math.isfinite(margin) and 0.0 <= margin < 0.5 * span):
+            raise ValueError(
+                f"tank governor margin must be in [0, {0.5 * span:.3g}) N (half the "
+                f"smallest thrust range); got {g.margin!r}"
+            )
+        for name, val, what in (
+            ("max_yield_deg", g.max_yield_deg, "an angle in [0, 90] deg"),
+            ("yield_rate_deg", g.yield_rate_deg, "a rate >= 0 deg/s"),
+        ):
+            val = float(val)
+            top = 90.0 if name == "max_yield_deg" else math.inf
+            if not (math.isfinite(val) and 0.0 <= val <= top):
+                raise ValueError(f"tank governor {name} must be {what}; got {val!r}")
+        p[P_.gov] = 1.0
+        p[P_.margin] = margin
+        p[P_.yield_max] = math.radians(float(g.max_yield_deg))
+        p[P_.yield_rate] = math.radians(float(g.yield_rate_deg))
+        p[P_.n_rot] = n
+        p[P_.alloc : P_.alloc + rows.size] = rows.ravel()
 
     @property
     def params(self) -> np.ndarray:
@@ -595,6 +899,8 @@ class TankEBPBC:
         x[TANK_STATE.slice("prev")] = x[TANK_STATE.slice("sp")]
         x[TANK_STATE.slice("Kt")] = self.stiffness[0][1].ravel()
         x[TANK_STATE.slice("Ko")] = self.stiffness[0][2].ravel()
+        x[X.gov_s] = 1.0
+        x[X.att_axis] = 1.0
         return x
 
     def compiled(self) -> ControllerSpec:
