@@ -147,7 +147,7 @@ MUTATIONS = [
     M("hcl_mass_term", "sim/results.py", "hcl = ek + c.Hp + (m - c.m_hat) * g * z",
       "hcl = ek + c.Hp", "the (m − m̂) g z term dropped from H_cl"),
     M("e_damp_dropped", "sim/kernel.py",
-      "dacc[A.E_damp] = law.fns[2][1](law.inp, law.p, law.x) if law.energy else 0.0",
+      "dacc[A.E_damp] = dissipation_of(law.fns, law.inp, law.p, law.x) if law.energy else 0.0",
       "dacc[A.E_damp] = 0.0", "E_damp never integrated",
       ("tests/test_closed_loop.py", REFS)),
     M("settling_tol_10x", "sim/results.py", "POS_TOL = 0.05", "POS_TOL = 0.5",

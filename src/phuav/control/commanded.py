@@ -29,7 +29,8 @@ def commanded_functions():
     """The compiled functions (compiled once per process)."""
     global _FUNCTIONS
     if _FUNCTIONS is None:
-        _FUNCTIONS = compile_controller(_commanded_wrench)
+        # inlined (phuav.control.interface): the Gymnasium environments' loop calls it directly
+        _FUNCTIONS = compile_controller(_commanded_wrench, inline="phuav.commanded")
     return _FUNCTIONS
 
 

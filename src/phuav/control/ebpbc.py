@@ -359,7 +359,10 @@ def ebpbc_functions(ff: bool = False):
     or without (compiled or loaded once each)."""
     if ff not in _FUNCTIONS:
         fns = (_law_ff, _potential_ff, _dissipation_ff) if ff else (_law, _potential, _dissipation)
-        _FUNCTIONS[ff] = compile_controller(fns[0], potential=fns[1], dissipation=fns[2])
+        # the paper's law is inlined into a loop of its own (interface docstring): the
+        # experiments' and the benchmarks' loop runs it as fast as the law written in
+        _FUNCTIONS[ff] = compile_controller(fns[0], potential=fns[1], dissipation=fns[2],
+                                            inline=None if ff else "phuav.ebpbc")  # fmt: skip
     return _FUNCTIONS[ff]
 
 

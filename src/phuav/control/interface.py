@@ -36,6 +36,19 @@ closed-loop balance ``H_cl + E_damp − E_mismatch − … = const`` with
 docs/model.md).  A controller that does not provide them runs all the same;
 its closed-loop balance is then not computed (NaN), the physical one is.
 
+How the loop calls them: through first-class function pointers (one compiled
+loop serves every controller), or, for a function set compiled with
+``inline=KEY`` (phuav's own EB-PBC), directly: the set is passed to the loop as
+an :class:`Inline` object whose numba type carries KEY, so numba compiles (and
+caches) a copy of the loop with those functions called directly, which LLVM
+inlines into the integrator's stages as it did before the interface existed.
+The helpers :func:`wrench_of`, :func:`update_of`, :func:`potential_of` and
+:func:`dissipation_of` are the loop's one way to call a controller, for both.
+An inlined set costs a compile of its own loop on first use (and is cached, in
+the folder keyed by phuav's source: an edit of phuav starts afresh); it is for
+functions that are part of phuav's source, whose edits that key sees, not for a
+user's controller, whose edit it would not see.
+
 Write a controller's functions as plain Python with the signatures above and
 compile them with :func:`compile_controller`; see ``examples/compiled_controller.py`` and the
 README section "Writing a controller".  A Python object with
@@ -52,6 +65,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import from_dtype, njit, types
 from numba.core.errors import NumbaExperimentalFeatureWarning
+from numba.extending import NativeValue, models, overload, register_model, typeof_impl, unbox
 
 from phuav._jit import JIT, inline_core, local, quiet_first_class_functions
 
@@ -59,6 +73,7 @@ __all__ = [
     "CONTROLLER_INPUT",
     "ControllerFunctions",
     "ControllerSpec",
+    "Inline",
     "PythonController",
     "compile_controller",
     "controller_spec",
@@ -142,6 +157,130 @@ _SIG_TEXT = {
 }
 
 
+# ------------------------------------------- inlined function sets (see the docstring)
+class InlineType(types.Opaque):
+    """The numba type of an :class:`Inline`: its key names the function set."""
+
+    def __init__(self, key: str):
+        self._key = key
+        super().__init__(name=f"InlineController({key})")
+
+    @property
+    def key(self):
+        return self._key
+
+
+register_model(InlineType)(models.OpaqueModel)
+
+#: key -> ControllerFunctions of the inlined sets (filled as they are compiled)
+_INLINE: dict = {}
+
+
+class Inline:
+    """A function set the loop calls directly: passed where the loop takes the
+    controller's functions; numba types it by ``key`` (see the docstring)."""
+
+    __slots__ = ("key",)
+
+    def __init__(self, key: str):
+        self.key = key
+
+    def __repr__(self) -> str:
+        return f"Inline({self.key!r})"
+
+
+@typeof_impl.register(Inline)
+def _typeof_inline(val, c):
+    return InlineType(val.key)
+
+
+@unbox(InlineType)
+def _unbox_inline(typ, obj, c):
+    return NativeValue(c.context.get_constant_null(typ))
+
+
+_INLINED_FNS: dict = {}
+
+
+def _inlined(fns, role):
+    """``role`` of the inlined set ``fns`` (an InlineType), as a function numba
+    inlines into its caller's IR (a call between compiled functions would pass
+    every array as ~7 words, counted references and all: the cost this avoids)."""
+    key = (fns.key, role)
+    f = _INLINED_FNS.get(key)
+    if f is None:
+        try:
+            d = getattr(_INLINE[fns.key], role)
+        except KeyError:
+            raise TypeError(
+                f"no inlined controller {fns.key!r} in this process: compile its functions "
+                "(compile_controller(..., inline=...)) before the loop that calls them"
+            ) from None
+        f = _INLINED_FNS[key] = inline_core(d.py_func)
+    return f
+
+
+def wrench_of(fns, inp, p, x, W):
+    """The controller's wrench(inp, p, x, W) (compiled code only)."""
+
+
+def update_of(fns, inp, p, x, W, x_next):
+    """The controller's update(inp, p, x, W, x_next) (compiled code only)."""
+
+
+def potential_of(fns, inp, p, x):
+    """The controller's potential(inp, p, x) (compiled code only)."""
+
+
+def dissipation_of(fns, inp, p, x):
+    """The controller's dissipation(inp, p, x) (compiled code only)."""
+
+
+def _only_inline_sets(expr, caller_info, callee_info):
+    """numba's inlining cost model for :func:`wrench_of` and :func:`dissipation_of`,
+    the calls at every integrator stage: inline the call (at the IR level) when
+    its controller is an inlined set; a function-pointer call stays a call.
+
+    :func:`update_of` and :func:`potential_of` run once a tick and stay calls (to
+    a function with the set's code inlined): IR-inlined into the loop's tick
+    (whose early return they follow) numba 0.68 miscompiled the run's
+    bookkeeping (the vehicles' stop tick was lost, every log row got the last
+    time), and once a tick the call costs nothing measurable."""
+    return isinstance(caller_info.typemap[expr.args[0].name], InlineType)
+
+
+@overload(wrench_of, inline=_only_inline_sets, jit_options=JIT)
+def _ov_wrench(fns, inp, p, x, W):
+    if isinstance(fns, InlineType):
+        f = _inlined(fns, "wrench")
+        return lambda fns, inp, p, x, W: f(inp, p, x, W)
+    return lambda fns, inp, p, x, W: fns[0][0](inp, p, x, W)
+
+
+@overload(update_of, jit_options=JIT)
+def _ov_update(fns, inp, p, x, W, x_next):
+    if isinstance(fns, InlineType):
+        f = _inlined(fns, "update")
+        return lambda fns, inp, p, x, W, x_next: f(inp, p, x, W, x_next)
+    return lambda fns, inp, p, x, W, x_next: fns[1][0](inp, p, x, W, x_next)
+
+
+@overload(potential_of, jit_options=JIT)
+def _ov_potential(fns, inp, p, x):
+    if isinstance(fns, InlineType):
+        f = _inlined(fns, "potential")
+        return lambda fns, inp, p, x: f(inp, p, x)
+    return lambda fns, inp, p, x: fns[2][0](inp, p, x)
+
+
+@overload(dissipation_of, inline=_only_inline_sets, jit_options=JIT)
+def _ov_dissipation(fns, inp, p, x):
+    if isinstance(fns, InlineType):
+        f = _inlined(fns, "dissipation")
+        return lambda fns, inp, p, x: f(inp, p, x)
+    return lambda fns, inp, p, x: fns[2][1](inp, p, x)
+
+
 def _keep_state(inp, p, x, W, x_next):
     for i in range(x.shape[0]):
         x_next[i] = x[i]
@@ -177,19 +316,25 @@ class ControllerFunctions:
     potential: object
     dissipation: object
     has_energy: bool
+    inline: str | None = None
 
     def __post_init__(self):
+        if self.inline is not None:
+            _INLINE[self.inline] = self
+            object.__setattr__(self, "_tuple", Inline(self.inline))
+            return
         w, u, v, d = (_address_of(f) for f in (self.wrench, self.update, self.potential,
                                                self.dissipation))  # fmt: skip
         object.__setattr__(self, "_tuple", ((w,), (u,), (v, d)))
 
     def as_tuple(self):
-        """The tuple the compiled loop receives: ``((wrench,), (update,),
-        (potential, dissipation))``, each a first-class function whose address
-        was looked up once.  Grouped by signature, numba types each group as a
-        tuple of function pointers (a tuple of different dispatchers would be
-        typed by the dispatchers themselves, compiling and failing to cache the
-        loop once per controller)."""
+        """What the compiled loop receives: ``((wrench,), (update,), (potential,
+        dissipation))``, each a first-class function whose address was looked up
+        once (grouped by signature, numba types each group as a tuple of
+        function pointers; a tuple of different dispatchers would be typed by the
+        dispatchers themselves, compiling the loop once per controller and
+        missing numba's cache in every new process); or, for an inlined set, its
+        :class:`Inline` (see the module docstring)."""
         return self._tuple
 
 
@@ -204,11 +349,13 @@ def _address_of(dispatcher):
         return CompileResultWAP(dispatcher.overloads[sig])
 
 
-def compile_controller(wrench, update=None, potential=None, dissipation=None):
+def compile_controller(wrench, update=None, potential=None, dissipation=None, *, inline=None):
     """Compile a controller's functions (plain Python with the module's signatures).
 
     ``update`` defaults to keeping the state; give ``potential`` and
-    ``dissipation`` together, or neither.
+    ``dissipation`` together, or neither.  ``inline`` (a key, for phuav's own
+    function sets only: see the module docstring) has the loop call them
+    directly, in a copy of the loop compiled for them.
     """
     if (potential is None) != (dissipation is None):
         raise ValueError(
@@ -224,6 +371,7 @@ def compile_controller(wrench, update=None, potential=None, dissipation=None):
         potential=_compile(potential, ENERGY_SIG, "potential") or zero,
         dissipation=_compile(dissipation, ENERGY_SIG, "dissipation") or zero,
         has_energy=potential is not None,
+        inline=inline,
     )
 
 

@@ -43,6 +43,7 @@ from numba import njit
 
 from phuav._jit import JIT, borrow, core, inline_core, local, quiet_first_class_functions
 from phuav._layout import Layout
+from phuav.control.interface import Inline, potential_of, update_of, wrench_of
 from phuav.lie.se3 import _mul4_into
 from phuav.model.dynamics import _tip_into, _twist_into
 from phuav.model.environment import (
@@ -225,7 +226,7 @@ def _potential_at(v, fns, q, H_ref, x):
     inq = v.inp[1]
     _copy_pose(v.H, inq.H)
     _copy_pose(H_ref, inq.H_ref)
-    return fns[2][0](inq, q.p, x)
+    return potential_of(fns, inq, q.p, x)
 
 
 @core
@@ -336,11 +337,11 @@ def _tick_law(v, q, fns, gp):
     """The compiled controller's tick: W from ``wrench``, the next state from
     ``update``; a change of state that moves the potential is E_ref too."""
     inp = v.inp[0]
-    fns[0][0](inp, q.p, v.x, v.W)
+    wrench_of(fns, inp, q.p, v.x, v.W)
     n_x = v.x.shape[0]
     if n_x == 0:
         return
-    fns[1][0](inp, q.p, v.x, v.W, v.xn)
+    update_of(fns, inp, q.p, v.x, v.W, v.xn)
     moved = False
     for j in range(n_x):
         if v.xn[j] != v.x[j]:
@@ -567,6 +568,8 @@ class Bound:
             return "int"
         if isinstance(a, (float, np.floating)):
             return "float"
+        if isinstance(a, Inline):
+            return ("inline", a.key)  # its key is its numba type
         return type(a).__name__  # a first-class function: its class names its signature
 
     def release(self):
