@@ -435,6 +435,55 @@ class Recorder(Wrapped):
         return super().wrench(H_IB, T_B, H_ID)
 
 
+class _ThroughPointers:
+    """The EB-PBC's own functions, compiled without ``inline``: the loop calls them
+    through function pointers, as it calls any controller of a user's."""
+
+    def __init__(self, eb):
+        self.eb = eb
+
+    def compiled(self):
+        import dataclasses
+
+        from phuav.control import ebpbc as E
+        from phuav.control.interface import compile_controller
+
+        fns = compile_controller(E._law, potential=E._potential, dissipation=E._dissipation)
+        return dataclasses.replace(self.eb.compiled(), functions=fns)
+
+
+def test_the_inlined_eb_pbc_and_the_same_law_through_pointers_agree_bit_for_bit():
+    """The paper's EB-PBC runs in a loop compiled with its law inlined
+    (control.interface.Inline); the same functions through function pointers run in
+    the loop every other controller shares.  With contact, wind, sensing noise and
+    latency (the paths of the experiments), every logged array is identical."""
+    from phuav.control.interface import Inline
+
+    veh = Hexarotor.betax()
+    eb = controller(veh, K_o=(0.8, 0.8, 0.5), H_B_CS=veh.H_B_CS_tip)
+    ptr = _ThroughPointers(eb)
+    assert isinstance(eb.compiled().functions.as_tuple(), Inline)  # the two paths differ
+    assert isinstance(ptr.compiled().functions.as_tuple(), tuple)
+    env = Environment(
+        wall=Wall(point=(1.0, 0.0, 0.0), normal=(-1.0, 0.0, 0.0)),
+        wind=Wind(mean=(0.2, 0.4, 0.0), gust_std=0.5, correlation_time=1.0, drag_linear=0.4),
+    )
+    sens = Sensing(
+        position_noise=5e-4, attitude_noise=2e-3, gyro_noise=5e-3, velocity_noise=1e-2, latency=0.01
+    )
+    out = []
+    for c in (eb, ptr):
+        sim = Simulator(veh, c, reference=se3.make_pose(xi=[1.5, 0, 0]), environment=env,
+                        sensing=sens, seed=11)  # fmt: skip
+        out.append(sim.run(3.0, H0=se3.make_pose(xi=[0.4, 0, 0])))
+    # a guard: the run pushes the wall (observed peak 73 N, the impact)
+    assert out[0].to_pandas().force_normal.max() > 1.0
+    a, b = (r.series for r in out)
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]), err_msg=k)
+
+
 def test_the_estimate_is_the_state_latency_ticks_ago():
     veh = Hexarotor.betax()
     rec = Recorder(controller(veh))

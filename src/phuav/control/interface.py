@@ -40,8 +40,8 @@ How the loop calls them: through first-class function pointers (one compiled
 loop serves every controller), or, for a function set compiled with
 ``inline=KEY`` (phuav's own EB-PBC), directly: the set is passed to the loop as
 an :class:`Inline` object whose numba type carries KEY, so numba compiles (and
-caches) a copy of the loop with those functions called directly, which LLVM
-inlines into the integrator's stages as it did before the interface existed.
+caches) a copy of the loop with those functions inlined (at numba's IR level)
+into the integrator's stages, as the law was before the interface existed.
 The helpers :func:`wrench_of`, :func:`update_of`, :func:`potential_of` and
 :func:`dissipation_of` are the loop's one way to call a controller, for both.
 An inlined set costs a compile of its own loop on first use (and is cached, in
