@@ -10,6 +10,8 @@ energy balance is not computed (NaN); the physical one is.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from phuav.control.interface import ControllerSpec, compile_controller
@@ -22,16 +24,11 @@ def _commanded_wrench(inp, p, x, W):
         W[i] = p[i]
 
 
-_FUNCTIONS = None
-
-
+@functools.cache
 def commanded_functions():
     """The compiled functions (compiled once per process)."""
-    global _FUNCTIONS
-    if _FUNCTIONS is None:
-        # inlined (phuav.control.interface): the Gymnasium environments' loop calls it directly
-        _FUNCTIONS = compile_controller(_commanded_wrench, inline="phuav.commanded")
-    return _FUNCTIONS
+    # inlined (phuav.control.interface): the Gymnasium environments' loop calls it directly
+    return compile_controller(_commanded_wrench, inline="phuav.commanded")
 
 
 class CommandedWrench:

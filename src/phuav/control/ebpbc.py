@@ -24,6 +24,7 @@ compiled loop like any other controller (:mod:`phuav.control.interface`).
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 
@@ -351,19 +352,15 @@ def _dissipation_ff(inp, p, x):
     return _ff_dissipation(p, inp, H, T, HD)
 
 
-_FUNCTIONS = {}
-
-
+@functools.cache
 def ebpbc_functions(ff: bool = False):
     """The EB-PBC's compiled controller functions, with the tracking feedforward
     or without (compiled or loaded once each)."""
-    if ff not in _FUNCTIONS:
-        fns = (_law_ff, _potential_ff, _dissipation_ff) if ff else (_law, _potential, _dissipation)
-        # the paper's law is inlined into a loop of its own (interface docstring): the
-        # experiments' and the benchmarks' loop runs it as fast as the law written in
-        _FUNCTIONS[ff] = compile_controller(fns[0], potential=fns[1], dissipation=fns[2],
-                                            inline=None if ff else "phuav.ebpbc")  # fmt: skip
-    return _FUNCTIONS[ff]
+    fns = (_law_ff, _potential_ff, _dissipation_ff) if ff else (_law, _potential, _dissipation)
+    # the paper's law is inlined into a loop of its own (interface docstring): the
+    # experiments' and the benchmarks' loop runs it as fast as the law written in
+    return compile_controller(fns[0], potential=fns[1], dissipation=fns[2],
+                              inline=None if ff else "phuav.ebpbc")  # fmt: skip
 
 
 @gufunc(["void(f8[:], f8[:,:], f8[:], f8[:,:], f8[:])"], "(p),(n,n),(m),(n,n)->(m)")

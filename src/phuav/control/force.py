@@ -24,6 +24,7 @@ linear through ``(t, F)`` pairs.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -168,17 +169,10 @@ def _dissipation(inp, p, x):
     return _ff_dissipation(c, inp, H, T, Hs)
 
 
-_FUNCTIONS = None
-
-
+@functools.cache
 def force_functions():
     """The force loop's compiled functions (compiled or loaded once)."""
-    global _FUNCTIONS
-    if _FUNCTIONS is None:
-        _FUNCTIONS = compile_controller(
-            _wrench, _update, potential=_potential, dissipation=_dissipation
-        )
-    return _FUNCTIONS
+    return compile_controller(_wrench, _update, potential=_potential, dissipation=_dissipation)
 
 
 def _finite_positive(name, value, unit):

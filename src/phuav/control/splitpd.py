@@ -11,6 +11,7 @@ compiled loop (:mod:`phuav.control.interface`), like the EB-PBC.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -130,20 +131,13 @@ def _dissipation(inp, p, x):
     return _splitpd_dissipation(p, inp.H, inp.T)
 
 
-_FUNCTIONS: dict = {}
-
-
+@functools.cache
 def splitpd_functions(with_energy: bool):
     """SplitPD's compiled controller functions; ``with_energy`` declares the
     potential and dissipation (true to the law only for an isotropic K_R)."""
-    f = _FUNCTIONS.get(with_energy)
-    if f is None:
-        if with_energy:
-            f = compile_controller(_law, potential=_potential, dissipation=_dissipation)
-        else:
-            f = compile_controller(_law)
-        _FUNCTIONS[with_energy] = f
-    return f
+    if with_energy:
+        return compile_controller(_law, potential=_potential, dissipation=_dissipation)
+    return compile_controller(_law)
 
 
 @gufunc(["void(f8[:], f8[:,:], f8[:], f8[:,:], f8[:])"], "(p),(n,n),(m),(n,n)->(m)")

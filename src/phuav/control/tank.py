@@ -29,6 +29,7 @@ watches).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import namedtuple
 from dataclasses import dataclass
@@ -687,17 +688,10 @@ def _dissipation(inp, p, x):
     return _damping_power(c, inp.T)
 
 
-_FUNCTIONS = None
-
-
+@functools.cache
 def tank_functions():
     """The tank controller's compiled functions (compiled or loaded once)."""
-    global _FUNCTIONS
-    if _FUNCTIONS is None:
-        _FUNCTIONS = compile_controller(
-            _wrench, _update, potential=_potential, dissipation=_dissipation
-        )
-    return _FUNCTIONS
+    return compile_controller(_wrench, _update, potential=_potential, dissipation=_dissipation)
 
 
 def _positive(name, value):

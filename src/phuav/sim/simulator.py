@@ -47,6 +47,7 @@ holds too.
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -87,15 +88,10 @@ def _null_wrench(inp, p, x, W):
         W[i] = 0.0
 
 
-_NULL = None
-
-
+@functools.cache
 def _null_functions():
     """The function tuple a Python controller's loop carries (never called)."""
-    global _NULL
-    if _NULL is None:
-        _NULL = compile_controller(_null_wrench)
-    return _NULL
+    return compile_controller(_null_wrench)
 
 
 def _controller_specs(controller, N):
