@@ -526,3 +526,6 @@ def test_governor_parameters_are_validated():
         TankEBPBC(ebpbc=eb, governor=Governor(v, yield_rate_deg=float("nan")))
     with pytest.raises(ScenarioError, match="controller.tank.margin"):
         load_scenario("wall-push-stiff", overrides=["controller.tank.margin=-1"])
+    # beyond the thrust range: refused by the governor, named as the scenario's field
+    with pytest.raises(ScenarioError, match=r"controller\.tank\.margin must be in \[0, 8\.42\) N"):
+        build(load_scenario("wall-push-stiff", overrides=["controller.tank.margin=9"]))

@@ -729,14 +729,19 @@ def build(sc: Scenario):
                 "sensing.latency or timing.control_rate, or set controller.tank.enabled = false"
             )
 
-        ctrl = TankEBPBC(
-            ebpbc=ctrl, initial=c.tank.initial, min=c.tank.min, max=c.tank.max,
-            stiffness=stiffness, enforce=c.tank.enabled, H_ID0=ref(0.0),
-            # a watching tank's observer is only reported: its delay may be clipped
-            observer=Observer(min(ticks, MAX_DELAY_TICKS), 0.0 if sc.ideal else v.tau_m),
-            governor=Governor(nominal or veh, c.tank.margin, c.tank.max_yield_deg,
-                              c.tank.yield_rate_deg) if c.tank.governor else None,
-        )  # fmt: skip
+        try:
+            ctrl = TankEBPBC(
+                ebpbc=ctrl, initial=c.tank.initial, min=c.tank.min, max=c.tank.max,
+                stiffness=stiffness, enforce=c.tank.enabled, H_ID0=ref(0.0),
+                # a watching tank's observer is only reported: its delay may be clipped
+                observer=Observer(min(ticks, MAX_DELAY_TICKS), 0.0 if sc.ideal else v.tau_m),
+                governor=Governor(nominal or veh, c.tank.margin, c.tank.max_yield_deg,
+                                  c.tank.yield_rate_deg) if c.tank.governor else None,
+            )  # fmt: skip
+        except ValueError as err:  # "tank governor margin must ..." -> controller.tank.margin
+            if not str(err).startswith("tank governor "):
+                raise
+            raise ScenarioError(str(err).replace("tank governor ", "controller.tank.")) from None
     if c.force.enabled:
         from phuav.control.force import ForceEBPBC
 
