@@ -151,28 +151,61 @@ def _lost_after_40(res):
     return float((d[d.t > 40].force_normal <= 0.5).mean())
 
 
+#: Initial-position offsets (m) of the runs each losing case is checked on: when a
+#: vehicle is lost near the force limit is chaotic (README, "When a vehicle is lost
+#: is chaotic"), so one run's time would check this CPU's round-off, not the model.
+PERTURB = (0.0, 1e-12, -1e-12, 1e-11, -1e-11)
+
+
+def _lost_times(name, over):
+    """End times of the runs of PERTURB (NaN for a run that holds)."""
+    from phuav.app.schema import build
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sc = phuav.scenario(name, overrides=list(over))
+        sim, H0, T0 = build(sc)
+    out = []
+    for dx in PERTURB:
+        H = np.array(H0)
+        H[0, 3] += dx
+        res = sim.run(sc.duration, H0=H, T0=T0, record="summary")
+        lost = not res.ok and "diverged" in res.reason()
+        assert lost or res.ok, res.reason()  # lost or held; never another failure
+        out.append(res.end_time(0) if lost else float("nan"))
+    return np.array(out)
+
+
 @pytest.mark.parametrize(
-    "name, over, t_end, text",
+    "name, over, lo, hi, need, text",
     [
-        ("wall-push", [K20], "116", "diverges at t = 116 s (895 N)"),
-        ("wall-push", [K20, *PRIORITY], "124", "| diverges at 124 s |"),
-        ("wall-push", [K20, *TANK, *OFF], "128", "tank only then diverges at 128 s"),
-        ("wall-push", ["sensing.latency=0.02"], "20.5", "diverges at first contact, 20.5 s"),
-        ("wall-push", ["sensing.latency=0.02", *PRIORITY], "15.8", "| diverges at 15.8 s |"),
-        ("wall-push", ["sensing.latency=0.03"], "27.35", "| diverges at 27.35 s |"),
-        ("wall-push", [K50], "76", "diverges at 76 s (on wall-push)"),
-        ("wall-push", [K50, *TANK], "99", "diverges at 99 s (on wall-push)"),
-        ("wall-push-stiff", [K50, *OFF], "136", "| diverges at 136 s |"),
-        ("wall-push-stiff", ["sensing.latency=0.03", "controller.tank.max_yield_deg=20"], "141",
-         "is lost at t = 141 s"),
+        ("wall-push", [K20], 108, 157, 5, "diverges at t = 108–157 s"),
+        ("wall-push", [K20, *PRIORITY], 123.5, 124.5, 5, "| diverges at 124 s |"),
+        ("wall-push", [K20, *TANK, *OFF], 121, 148, 5, "tank only then diverges, at 121–148 s"),
+        ("wall-push", ["sensing.latency=0.02"], 19.4, 23.3, 5,
+         "diverges at first contact, 19.4–23.3 s"),
+        ("wall-push", ["sensing.latency=0.02", *PRIORITY], 15.7, 15.9, 5,
+         "| diverges at 15.7–15.9 s |"),
+        ("wall-push", ["sensing.latency=0.03"], 20.5, 31.7, 5, "| diverges at 20.5–31.7 s |"),
+        ("wall-push", [K50], 73, 95, 5, "diverges at 73–95 s (on wall-push)"),
+        ("wall-push", [K50, *TANK], 83, 101, 5, "diverges at 83–101 s (on wall-push)"),
+        ("wall-push-stiff", [K50, *OFF], 99, 159, 3,
+         "diverges at 99–159 s (holds in 2 of 15 runs)"),
+        ("wall-push-stiff", ["sensing.latency=0.03", "controller.tank.max_yield_deg=20"], 140, 160,
+         3, "is lost at t = 140–160 s (13 of 15 runs)"),
     ],
 )  # fmt: skip
-def test_the_cases_that_diverge(name, over, t_end, text):
-    res = _sim(name, *over)
-    assert not res.ok and "diverged" in res.reason()
-    _to_digits(res.end_time(0), t_end)
-    if t_end == "116":
-        _to_digits(res.summary()["max_force_normal_N"], "895")
+def test_the_cases_that_diverge(name, over, lo, hi, need, text):
+    """Each losing case of the README's table, run five times a few picometres
+    apart: at least ``need`` of them are lost (all five, but for the two cases the
+    README says hold in 2 of 15 runs), and the median of their loss times is in the
+    quoted range (its own endpoints rounded outward; 15 runs on an AMD EPYC VM, and
+    the unperturbed run on the Intel Xeon VM of the earlier quotes, fall in it)."""
+    t = _lost_times(name, over)
+    lost = t[~np.isnan(t)]
+    assert len(lost) >= need, f"{len(lost)} of {len(t)} runs lost: {t}"
+    med = float(np.median(lost))
+    assert lo <= med <= hi, f"median loss time {med:.2f} s (of {t}) is not in {lo}–{hi} s"
     _quoted(text)
 
 

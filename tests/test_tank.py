@@ -496,7 +496,8 @@ def test_a_retreat_that_cannot_cover_the_deficit_refills_the_tank_to_its_floor()
     """docs/model.md §3.8: when even a full retreat (V* = 0) releases less than the
     deficit, the rest is booked as ``tank_unpaid`` and T is T_min, so the ledger
     still closes.  A push that the sampled loop loses (wall-push-stiff pitched by
-    a 20° yield with 30 ms of latency: it diverges at t ≈ 141 s) drives the tank
+    a 20° yield with 30 ms of latency: lost at t = 140-160 s in 13 of 15 runs
+    perturbed by picometres, README) drives the tank
     there: the ledger closes to round-off of the thousands of joules it books,
     and the tank is never below T_min."""
     res, _ = _run("wall-push-stiff", **{
