@@ -370,7 +370,11 @@ def _step_refined(b, h, plant, drive, law, wk):
                 _rkmk4_step(b, hss, plant, drive, law, wk)
 
 
-@core
+# _step, _check and _advance_one are inlined into the loop's tick: passing the
+# Body/Plant/Drive/Law tuples of arrays down two more calls per physics step cost
+# ~5 % of a free-flight step (A/B in benchmarks/RESULTS.md, 2026-12-22); inlining
+# _rkmk4_step too gained ~5 % more but doubled the first compile (38 -> 83 s).
+@inline_core
 def _step(b, h, plant, drive, law, wk):
     """One physics step of length h, split where contact makes it stiff or rough.
 
@@ -388,7 +392,7 @@ def _step(b, h, plant, drive, law, wk):
         _step_refined(b, h / n, plant, drive, law, wk)
 
 
-@core
+@inline_core
 def _check(H, P):
     for i in range(3):
         for j in range(4):
@@ -402,7 +406,7 @@ def _check(H, P):
     return ST_OK
 
 
-@core
+@inline_core
 def _advance_one(b, plant, drive, law, h, nsub, contact, wk):
     """Advance one vehicle by ``nsub`` steps of ``h``; returns its status.
 
