@@ -373,7 +373,8 @@ def _step_refined(b, h, plant, drive, law, wk):
 # _step, _check and _advance_one are inlined into the loop's tick: passing the
 # Body/Plant/Drive/Law tuples of arrays down two more calls per physics step cost
 # ~5 % of a free-flight step (A/B in benchmarks/RESULTS.md, 2026-12-22); inlining
-# _rkmk4_step too gained ~5 % more but doubled the first compile (38 -> 83 s).
+# _rkmk4_step too gained ~5 % more but doubled the first compile (38 -> 83 s); with
+# one call site (the refinement as one loop) it took 76 s and its log came out wrong.
 @inline_core
 def _step(b, h, plant, drive, law, wk):
     """One physics step of length h, split where contact makes it stiff or rough.
