@@ -8,8 +8,11 @@ accuracy; counts and sizes only check that something was written."""
 
 from __future__ import annotations
 
+import html
 import json
 import math
+import os
+from pathlib import Path
 
 from test_cli import cli
 
@@ -69,8 +72,18 @@ def test_metadata_says_where_the_run_came_from(tmp_path):
     assert r.returncode == 0, r.stderr
     p = json.loads((tmp_path / "f" / "metadata.json").read_text())["provenance"]
     for key in ("phuav_version", "git_commit", "git_dirty", "python", "numpy", "numba",
-                "platform", "command", "created", "numba_cache"):  # fmt: skip
+                "platform", "cpu", "command", "created", "numba_cache"):  # fmt: skip
         assert key in p, key
+    import llvmlite.binding as ll  # the target numba compiles for, asked of LLVM itself
+
+    target = os.environ.get("NUMBA_CPU_NAME") or ll.get_host_cpu_name()
+    assert p["cpu"]["numba_target"] == target and p["cpu"]["model"]
+    info = Path("/proc/cpuinfo")  # the kernel's own list of the CPU's features (Linux)
+    if info.exists():
+        lines = info.read_text().splitlines()
+        flags = next(ln for ln in lines if ln.startswith(("flags", "Features")))
+        for f in ("avx2", "fma", "avx512f"):
+            assert (f in p["cpu"]["simd"].split()) == (f in flags.split()), f
     assert p["command"][1:4] == ["run", "free-flight", "--duration"]
     assert p["created"].endswith("+00:00")  # UTC
     assert p["numba_cache"]["compiled_kernels"] > 0  # this run compiled or loaded them
@@ -85,6 +98,9 @@ def test_the_report_shows_the_warnings_and_the_provenance(tmp_path):
     page = (tmp_path / "f" / "report.html").read_text()
     assert "<h2>Warnings</h2>" in page and "Assumption 1 fails" in page
     assert "<h2>Provenance</h2>" in page and "created (UTC)" in page
+    cpu = json.loads((tmp_path / "f" / "metadata.json").read_text())["provenance"]["cpu"]
+    row = f'<th>cpu (numba&#x27;s target)</th><td class="num">{html.escape(cpu["model"])} ('
+    assert row in page
 
 
 def test_the_animation_is_announced_and_named(tmp_path):

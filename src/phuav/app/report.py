@@ -268,6 +268,8 @@ def _provenance_block(p) -> str:
          else "not run from a git checkout"),
         ("python / numpy / numba", f"{p.get('python')} / {p.get('numpy')} / {p.get('numba')}"),
         ("platform", str(p.get("platform", ""))),
+        ("cpu (numba's target)", "{model} ({numba_target}: {simd})".format(**p["cpu"])
+         if p.get("cpu") else "not recorded"),
         ("numba cache", str((p.get("numba_cache") or {}).get("dir", ""))),
     ]  # fmt: skip
     return "<h2>Provenance</h2>" + _table(rows)

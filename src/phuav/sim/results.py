@@ -644,10 +644,33 @@ def derive_energies(s, c, potential, balance0=None) -> dict:
     return out
 
 
+def _cpu() -> dict:
+    """The processor and the target numba compiles for: the same seed gives the
+    same run bit for bit on one CPU and build, but another CPU's compiled code can
+    round differently (README, "When a vehicle is lost is chaotic")."""
+    import platform
+
+    import llvmlite.binding as ll
+    import numba
+
+    model = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:  # Linux: the model name platform does not give
+            model = next((ln.split(":", 1)[1].strip() for ln in f
+                          if ln.startswith("model name")), model)  # fmt: skip
+    except OSError:
+        pass
+    feats = ll.get_host_cpu_features()
+    simd = [k for k in ("sse4.2", "avx", "avx2", "fma", "avx512f", "neon", "sve") if feats.get(k)]
+    return {"model": model or platform.machine(),
+            "numba_target": numba.config.CPU_NAME or ll.get_host_cpu_name(),
+            "simd": " ".join(simd)}  # fmt: skip
+
+
 def provenance() -> dict:
     """Where a result came from: versions, the checkout's commit (with a dirty
-    flag) when phuav runs from one, the platform, the command line, the UTC time
-    and the numba cache in use."""
+    flag) when phuav runs from one, the platform and the CPU (numba's code is
+    compiled for it), the command line, the UTC time and the numba cache in use."""
     import datetime
     import platform
     import subprocess
@@ -666,6 +689,7 @@ def provenance() -> dict:
         "numpy": np.__version__,
         "numba": numba.__version__,
         "platform": platform.platform(),
+        "cpu": _cpu(),
         "command": list(sys.argv),
         "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
     }
