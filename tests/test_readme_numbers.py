@@ -180,7 +180,7 @@ def _lost_times(name, over):
     "name, over, lo, hi, need, text",
     [
         ("wall-push", [K20], 108, 157, 5, "diverges at t = 108–157 s"),
-        ("wall-push", [K20, *PRIORITY], 123.5, 124.5, 5, "| diverges at 124 s |"),
+        ("wall-push", [K20, *PRIORITY], 123.5, 124.5, 5, "| diverges at 123.6–124 s |"),
         ("wall-push", [K20, *TANK, *OFF], 121, 148, 5, "tank only then diverges, at 121–148 s"),
         ("wall-push", ["sensing.latency=0.02"], 19.4, 23.3, 5,
          "diverges at first contact, 19.4–23.3 s"),
@@ -190,7 +190,7 @@ def _lost_times(name, over):
         ("wall-push", [K50], 73, 95, 5, "diverges at 73–95 s (on wall-push)"),
         ("wall-push", [K50, *TANK], 83, 101, 5, "diverges at 83–101 s (on wall-push)"),
         ("wall-push-stiff", [K50, *OFF], 99, 159, 3,
-         "diverges at 99–159 s (holds in 2 of 15 runs)"),
+         "diverges at 99–159 s (not by the end, 160 s, in 2 of 15 runs)"),
         ("wall-push-stiff", ["sensing.latency=0.03", "controller.tank.max_yield_deg=20"], 140, 160,
          3, "is lost at t = 140–160 s (13 of 15 runs)"),
     ],
@@ -198,14 +198,24 @@ def _lost_times(name, over):
 def test_the_cases_that_diverge(name, over, lo, hi, need, text):
     """Each losing case of the README's table, run five times a few picometres
     apart: at least ``need`` of them are lost (all five, but for the two cases the
-    README says hold in 2 of 15 runs), and the median of their loss times is in the
-    quoted range (its own endpoints rounded outward; 15 runs on an AMD EPYC VM, and
-    the unperturbed run on the Intel Xeon VM of the earlier quotes, fall in it)."""
+    README says are not lost by the end in 2 of 15 runs), the median of their loss
+    times is in the quoted range widened by a quarter of its width on each side, and
+    each one within half a width.  The quoted range is the min-max of 15 runs on an
+    AMD EPYC VM and the unperturbed run on the Intel Xeon VM of the earlier quotes,
+    rounded outward; these five are among those 15 (on the AMD VM, K_t = 20: 112.08,
+    109.62, 130.67, 118.90 and 111.28 s), so the margin is for another CPU, whose
+    runs are new samples of the same spread (a median of five outside the min-max
+    of sixteen ~2 % of the time).  A change of the model that moves the losses by
+    more than a quarter of the spread fails it."""
     t = _lost_times(name, over)
     lost = t[~np.isnan(t)]
     assert len(lost) >= need, f"{len(lost)} of {len(t)} runs lost: {t}"
+    w = hi - lo
     med = float(np.median(lost))
-    assert lo <= med <= hi, f"median loss time {med:.2f} s (of {t}) is not in {lo}–{hi} s"
+    assert lo - w / 4 <= med <= hi + w / 4, (
+        f"median loss time {med:.2f} s (of {t}), quoted {lo}–{hi} s"
+    )
+    assert np.all((lost >= lo - w / 2) & (lost <= hi + w / 2)), f"{t}: quoted {lo}–{hi} s"
     _quoted(text)
 
 

@@ -250,8 +250,8 @@ def test_contact_loss_keeps_the_balance_and_the_tank_bounds_the_lurch():
 # ------------------------------------------------------------ latency
 @pytest.mark.parametrize("latency", [0.02, 0.03])
 def test_latency_that_diverges_the_paper_s_loop_is_held_by_the_tank(latency):
-    """wall-push with 20 ms (paper's controller: diverges at first contact, 20.5 s)
-    and 30 ms (27.4 s) of latency: with the tank and the priority allocation it
+    """wall-push with 20 ms (paper's controller: diverges at first contact, 19.4-23.3 s)
+    and 30 ms (20.5-31.7 s, README) of latency: with the tank and the priority allocation it
     finishes and keeps the contact; the passivity controller scaled the damping
     down to do it, and the balance still closes."""
     res, _ = _run(
@@ -509,9 +509,11 @@ def test_a_retreat_that_cannot_cover_the_deficit_refills_the_tank_to_its_floor()
         H = np.array(H0)  # chaotic: the first of these runs that is lost
         H[0, 3] += dx
         res = sim.run(sc.duration, H0=H, T0=T0)
-        if not res.ok:
+        if not res.ok and "diverged" in res.reason():
             break
-    assert not res.ok  # a guard: the run this test needs (observed: diverged, 141.8 s)
+    # a guard: the run this test needs (observed: the unperturbed one, lost at 141.8 s
+    # on the AMD VM)
+    assert not res.ok and "diverged" in res.reason()
     d = res.to_pandas()
     assert d.ctrl_tank_unpaid.iloc[-1] > 100.0  # a guard (observed 7.4e3 J)
     # round-off of sums of ~7e3 J over 14 000 ticks; observed 3.8e-10 J (5e-14 of
