@@ -89,6 +89,21 @@ def test_metadata_says_where_the_run_came_from(tmp_path):
     assert p["numba_cache"]["compiled_kernels"] > 0  # this run compiled or loaded them
 
 
+def test_a_host_llvm_cannot_describe_does_not_fail_the_run(monkeypatch):
+    """llvmlite's get_host_cpu_features raises RuntimeError where LLVM cannot read
+    the features (its docstring); the provenance then says so, and nothing fails."""
+    import llvmlite.binding as ll
+
+    from phuav.sim.results import provenance
+
+    def unsupported():
+        raise RuntimeError("failed to get host cpu features")
+
+    monkeypatch.setattr(ll, "get_host_cpu_features", unsupported)
+    cpu = provenance()["cpu"]
+    assert cpu["simd"] == "" and cpu["numba_target"] and cpu["model"]
+
+
 def test_the_report_shows_the_warnings_and_the_provenance(tmp_path):
     r = cli("run", "free-flight", "--duration", "0.2", "--no-plots", "--quiet", "--out", "f",
             cwd=tmp_path)  # fmt: skip

@@ -245,8 +245,8 @@ def _doctor(args) -> int:
     print(f"checkout: {commit + (' (dirty)' if p['git_dirty'] else '') if commit else 'none'}")
     print(f"platform: {p['platform']}")
     c = p["cpu"]
-    print(f"cpu: {c['model']} (numba compiles for {c['numba_target']}: {c['simd'] or 'no SIMD'}; "
-          "another CPU can round differently)")  # fmt: skip
+    print(f"cpu: {c['model']} (numba compiles for {c['numba_target']}: "
+          f"{c['simd'] or 'features unknown'}; another CPU can round differently)")  # fmt: skip
     print(f"numba cache: {d} ({n} compiled kernels: "
           f"{'warm' if n >= WARM_KERNELS else 'cold, the next run compiles them'})")  # fmt: skip
     print(f"numba threads: {numba.get_num_threads()} (of {os.cpu_count()} CPUs; "

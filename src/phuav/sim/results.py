@@ -660,7 +660,10 @@ def _cpu() -> dict:
                           if ln.startswith("model name")), model)  # fmt: skip
     except OSError:
         pass
-    feats = ll.get_host_cpu_features()
+    try:
+        feats = ll.get_host_cpu_features()
+    except RuntimeError:  # llvmlite: "not supported" on some hosts; a run must not fail on it
+        feats = {}
     simd = [k for k in ("sse4.2", "avx", "avx2", "fma", "avx512f", "neon", "sve") if feats.get(k)]
     return {"model": model or platform.machine(),
             "numba_target": numba.config.CPU_NAME or ll.get_host_cpu_name(),
