@@ -157,22 +157,31 @@ def _lost_after_40(res):
 PERTURB = (0.0, 1e-12, -1e-12, 1e-11, -1e-11)
 
 
-def _lost_times(name, over):
-    """End times of the runs of PERTURB (NaN for a run that holds)."""
+def lost(res):
+    """The run was lost (diverged), not stopped for another reason."""
+    return not res.ok and "diverged" in res.reason()
+
+
+def perturbed_runs(name, over, record="full"):
+    """The scenario run from each initial position of PERTURB, one at a time."""
     from phuav.app.schema import build
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sc = phuav.scenario(name, overrides=list(over))
         sim, H0, T0 = build(sc)
-    out = []
     for dx in PERTURB:
         H = np.array(H0)
         H[0, 3] += dx
-        res = sim.run(sc.duration, H0=H, T0=T0, record="summary")
-        lost = not res.ok and "diverged" in res.reason()
-        assert lost or res.ok, res.reason()  # lost or held; never another failure
-        out.append(res.end_time(0) if lost else float("nan"))
+        yield sim.run(sc.duration, H0=H, T0=T0, record=record)
+
+
+def _lost_times(name, over):
+    """End times of the runs of PERTURB (NaN for a run that holds)."""
+    out = []
+    for res in perturbed_runs(name, over, record="summary"):
+        assert lost(res) or res.ok, res.reason()  # lost or held; never another failure
+        out.append(res.end_time(0) if lost(res) else float("nan"))
     return np.array(out)
 
 

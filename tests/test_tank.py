@@ -500,20 +500,15 @@ def test_a_retreat_that_cannot_cover_the_deficit_refills_the_tank_to_its_floor()
     perturbed by picometres, README) drives the tank
     there: the ledger closes to round-off of the thousands of joules it books,
     and the tank is never below T_min."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        sc = load_scenario("wall-push-stiff", overrides=[
-            "sensing.latency=0.03", "controller.tank.max_yield_deg=20"])  # fmt: skip
-        sim, H0, T0 = build(sc)
-    for dx in (0.0, 1e-12, -1e-12, 1e-11, -1e-11):  # when (and whether) it is lost is
-        H = np.array(H0)  # chaotic: the first of these runs that is lost
-        H[0, 3] += dx
-        res = sim.run(sc.duration, H0=H, T0=T0)
-        if not res.ok and "diverged" in res.reason():
-            break
+    from test_readme_numbers import lost, perturbed_runs
+
+    # when (and whether) it is lost is chaotic: the first of the perturbed runs that is
+    runs = perturbed_runs("wall-push-stiff", ["sensing.latency=0.03",
+                                              "controller.tank.max_yield_deg=20"])  # fmt: skip
+    res = next((r for r in runs if lost(r)), None)
     # a guard: the run this test needs (observed: the unperturbed one, lost at 141.8 s
     # on the AMD VM)
-    assert not res.ok and "diverged" in res.reason()
+    assert res is not None
     d = res.to_pandas()
     assert d.ctrl_tank_unpaid.iloc[-1] > 100.0  # a guard (observed 7.4e3 J)
     # round-off of sums of ~7e3 J over 14 000 ticks; observed 3.8e-10 J (5e-14 of
