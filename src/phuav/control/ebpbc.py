@@ -214,11 +214,20 @@ def _ebpbc_potential(c, H_IB, H_ID):
 
 @inline_core
 def _damping_power(c, T):
-    """Tᵀ K_d T, the power dissipated by damping injection (40), (51)."""
+    """Tᵀ K_d T, the power dissipated by damping injection (40), (51).
+
+    Summed as Σᵢ Tᵢ (K_d T)ᵢ: six independent row sums, then one of six.  It runs
+    at every integrator stage (E_damp); as one running sum of its 36 terms it was a
+    chain of 36 dependent multiply-adds, the hottest block of a physics step (a
+    fifth of its samples under perf), and a free-flight step is ~4 % faster split
+    (benchmarks/RESULTS.md, 2026-12-22).  For a diagonal K_d both orders give the
+    same bits."""
     s = 0.0
     for i in range(6):
+        r = 0.0
         for j in range(6):
-            s += T[i] * c[C.K_d + 6 * i + j] * T[j]
+            r += c[C.K_d + 6 * i + j] * T[j]
+        s += T[i] * r
     return s
 
 

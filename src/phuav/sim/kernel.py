@@ -297,13 +297,21 @@ def _contact_at(b, plant, drive, Jinv, info):
     contact_force(plant.env, b.H, T, veh[V.r_E : V.r_E + 3], held[HD.wind : HD.wind + 3], F, info)
 
 
-@core
+@inline_core
 def _contact_substeps(b, h, plant, drive):
     """Substeps that keep the contact resolved at the current normal force."""
     veh, env, H = plant.veh, plant.env, b.H
     d = _gap(env, H, veh[V.r_E : V.r_E + 3])
-    if d <= 0.0:
-        return 1
+    n = 1
+    if d > 0.0:  # in contact
+        n = _contact_substeps_at(b, h, plant, drive, d)
+    return n
+
+
+@core
+def _contact_substeps_at(b, h, plant, drive, d):
+    """:func:`_contact_substeps` in contact, at penetration d > 0."""
+    veh, env, H = plant.veh, plant.env, b.H
     Jinv = local((3, 3))
     info = local(CONTACT_SIZE)
     _contact_at(b, plant, drive, Jinv, info)
@@ -338,7 +346,17 @@ def _save(src, dst):
         dst.acc[a] = src.acc[a]
 
 
-@core
+# With a wall, the common path of a physics step (out of contact, or in contact
+# without crossing onset or release) is inlined into the loop's tick:
+# _contact_substeps, _step_refined and _step_crossing.  Each was a call that passed
+# the Body/Plant/Drive/Law tuples, and together they cost 18-27 % of a step near the
+# wall (1.30 against 0.95 µs per step before contact, 2.14 against 1.76 µs pushing
+# it; benchmarks/RESULTS.md, 2026-12-22).  The rare paths stay calls
+# (_contact_substeps_at in contact, _step_redone after a crossing), and each inlined
+# core returns once, at its end: numba's IR inliner has miscompiled inlined code
+# before (RESULTS.md), so every such change is checked on the built-in logs, bit
+# for bit.
+@inline_core
 def _step_crossing(b, h, plant, drive, law, wk, b0):
     """One RKMK4 step of ``b``; if it crossed contact onset or release, ``b``
     is put back to its start (saved in ``b0``) and True is returned."""
@@ -347,20 +365,25 @@ def _step_crossing(b, h, plant, drive, law, wk, b0):
     d0 = _gap(env, b.H, r_E)
     _save(b, b0)
     _rkmk4_step(b, h, plant, drive, law, wk)
-    if (d0 > 0.0) == (_gap(env, b.H, r_E) > 0.0):
-        return False
-    _save(b0, b)
-    return True
+    crossed = (d0 > 0.0) != (_gap(env, b.H, r_E) > 0.0)
+    if crossed:
+        _save(b0, b)
+    return crossed
 
 
-@core
+@inline_core
 def _step_refined(b, h, plant, drive, law, wk):
     """One RKMK4 step; redone as CONTACT_REFINE substeps if it crosses contact
     onset or release, and each of those that crosses again as CONTACT_REFINE
     plain substeps (no recursion: numba's cache cannot load recursive code)."""
     b0 = Body(local((4, 4)), local(6), wk[WK.w0], local(ACC_SIZE))
-    if not _step_crossing(b, h, plant, drive, law, wk, b0):
-        return
+    if _step_crossing(b, h, plant, drive, law, wk, b0):
+        _step_redone(b, h, plant, drive, law, wk)
+
+
+@core
+def _step_redone(b, h, plant, drive, law, wk):
+    """:func:`_step_refined`'s step that crossed, as CONTACT_REFINE substeps."""
     hs = h / CONTACT_REFINE
     b1 = Body(local((4, 4)), local(6), wk[WK.w0 + 1], local(ACC_SIZE))
     for _ in range(CONTACT_REFINE):
