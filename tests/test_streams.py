@@ -91,6 +91,31 @@ def test_the_first_estimate_is_the_documented_stream(n, i):
     s.close()
 
 
+def test_the_wall_sensor_reads_the_documented_stream():
+    """Before contact the wall sensor reads its noise alone: the normal force of
+    tick k is σ_f times the first of the k-th three normals of the vehicle's
+    wall-sensor stream (the third child of SeedSequence(seed), documented in
+    ``vehicle_stream``), the wall's normal being −x and its low-pass off.
+
+    It also guards the compiled tick: inlining two of its parts into the loop
+    (numba 0.68.1's IR inliner) once left this reading at exactly 0, a silent
+    change that no energy balance sees and only this column showed."""
+    sc = phuav.scenario(
+        "wall-push",
+        ["environment.wall.sensor={noise_std = 0.02, torque_noise_std = 0.0, cutoff_hz = 0.0}"],
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim, H0, T0 = build(sc)
+    res = sim.run(0.1, H0=H0, T0=T0)  # 11 ticks; the tip is 0.5 m from the wall
+    assert np.all(np.asarray(res.series["contact"])[:, 0, 0] == 0.0)  # F_n: no contact
+    z = np.random.Generator(np.random.PCG64(np.random.SeedSequence(sc.seed, spawn_key=(2,))))
+    want = 0.02 * z.standard_normal((11, 1, 3))[:, 0, 0]
+    got = np.asarray(res.series["f_meas"])[:, 0]
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-17)  # σ n, two exact sign flips
+    assert np.abs(want).min() > 1e-4  # a reading of 0 cannot pass
+
+
 @pytest.mark.parametrize(
     "seed, n", [(-1, 1), (True, 1), (1.5, 1), ([1, 2], 3), ("7", 1), ([1, -2], 2)]
 )
