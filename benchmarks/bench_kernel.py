@@ -12,7 +12,11 @@ several repeats (the least disturbed by other processes).
 The kernel takes named tuples of batch arrays since the open-core redesign:
 ``K.advance_serial(body, plant, drive, law, h, nsub, status, contact)`` with
 ``K.Body(H, P, wr, acc)``, ``K.Plant(veh, rot, env)``, ``K.Drive(held, wcmd)`` and
-``K.Law(fns, p, x, inp, stage, ideal, energy)``.  ``advance_parallel`` no longer
+``K.Law(fns, p, x, inp, stage, ideal, energy)``.  It is timed through
+``phuav.sim.loop.Bound``, as the loop's drivers call it: a plain call from Python types
+every argument first, ~0.2 ms for these tuples (the structured input record array
+alone ~0.16 ms), which swamped the one-vehicle columns until 2026-12-22.
+``advance_parallel`` no longer
 exists (vehicles run in parallel only in the compiled loop, whose
 ``run_block_parallel`` splits them over threads), so its columns are gone.
 
@@ -328,7 +332,9 @@ def main():
     opt = ap.parse_args()
     steps1, stepsN = (1000, 20) if opt.quick else (2000, 50)
     rows, notes, states = [], [], {}
-    fn = K.advance_serial
+    # called as the loop calls it, without numba's typing of every argument at every
+    # call (the input record array alone takes ~0.16 ms to type, as much as 150 steps)
+    fn = L.Bound(K.advance_serial)
     for label, scenario, ideal, tick in CASES:
         args, snap = case_args(scenario, ideal, tick)
         big = batch(args, snap, 1000)
