@@ -73,9 +73,15 @@ class AssumptionWarning(UserWarning):
 
 
 # ------------------------------------------------------------------ cores
-@core
+@inline_core
 def _unpack_into(c, off, A):
-    """A (n×n) = the row-major block c[off : off + n²]."""
+    """A (n×n) = the row-major block c[off : off + n²].
+
+    Inlined: compiled on its own, n is a run-time size and its loops stay loops;
+    inlined, n is the stack matrix's constant and the copy vanishes into the
+    law's arithmetic.  The law unpacks five blocks at every integrator stage:
+    inlining this alone made a physics step 10-13 % faster (benchmarks/RESULTS.md,
+    2026-12-22), for 3 s more of first compile."""
     n = A.shape[0]
     for i in range(n):
         for j in range(n):
