@@ -42,8 +42,9 @@ loop serves every controller), or, for a function set compiled with
 an :class:`Inline` object whose numba type carries KEY, so numba compiles (and
 caches) a copy of the loop with those functions inlined (at numba's IR level)
 into the integrator's stages, as the law was before the interface existed.
-The helpers :func:`wrench_of`, :func:`update_of`, :func:`potential_of` and
-:func:`dissipation_of` are the loop's one way to call a controller, for both.
+The helpers :func:`wrench_of`, :func:`stage_wrench_of`, :func:`update_of`,
+:func:`potential_of` and :func:`dissipation_of` are the loop's one way to call a
+controller, for both; only the two at the stages inline an inlined set's law.
 An inlined set costs a compile of its own loop on first use (and is cached, in
 the folder keyed by phuav's source: an edit of phuav starts afresh); it is for
 functions that are part of phuav's source, whose edits that key sees, not for a
@@ -209,19 +210,17 @@ def _inlined(fns, role):
     key = (fns.key, role)
     f = _INLINED_FNS.get(key)
     if f is None:
-        try:
-            d = getattr(_INLINE[fns.key], role)
-        except KeyError:
-            raise TypeError(
-                f"no inlined controller {fns.key!r} in this process: compile its functions "
-                "(compile_controller(..., inline=...)) before the loop that calls them"
-            ) from None
-        f = _INLINED_FNS[key] = inline_core(d.py_func)
+        f = _INLINED_FNS[key] = inline_core(_compiled(fns, role).py_func)
     return f
 
 
 def wrench_of(fns, inp, p, x, W):
-    """The controller's wrench(inp, p, x, W) (compiled code only)."""
+    """The controller's wrench(inp, p, x, W) at a tick (compiled code only)."""
+
+
+def stage_wrench_of(fns, inp, p, x, W):
+    """The controller's wrench(inp, p, x, W) as the continuous law, at every
+    integrator stage (compiled code only; inlined for an inlined set)."""
 
 
 def update_of(fns, inp, p, x, W, x_next):
@@ -233,26 +232,49 @@ def potential_of(fns, inp, p, x):
 
 
 def dissipation_of(fns, inp, p, x):
-    """The controller's dissipation(inp, p, x) (compiled code only)."""
+    """The controller's dissipation(inp, p, x) at every integrator stage (compiled
+    code only; inlined for an inlined set)."""
 
 
 def _only_inline_sets(expr, caller_info, callee_info):
-    """numba's inlining cost model for :func:`wrench_of` and :func:`dissipation_of`,
-    the calls at every integrator stage: inline the call (at the IR level) when
-    its controller is an inlined set; a function-pointer call stays a call.
+    """numba's inlining cost model for :func:`stage_wrench_of` and
+    :func:`dissipation_of`, the calls at every integrator stage: inline the call
+    (at the IR level) when its controller is an inlined set; a function-pointer
+    call stays a call.
 
-    :func:`update_of` and :func:`potential_of` run once a tick and stay calls (to
-    a function with the set's code inlined): IR-inlined into the loop's tick
-    (whose early return they follow) numba 0.68 miscompiled the run's
-    bookkeeping (the vehicles' stop tick was lost, every log row got the last
-    time), and once a tick the call costs nothing measurable."""
+    The once-a-tick calls (:func:`wrench_of`, :func:`update_of`,
+    :func:`potential_of`) call the set's compiled functions, as a function
+    pointer would: once a tick the call costs nothing measurable, and each
+    inlined copy of the law costs seconds of first compile.  (IR-inlined into
+    the loop's tick, whose early return they follow, numba 0.68 also
+    miscompiled the run's bookkeeping: the vehicles' stop tick was lost, every
+    log row got the last time.)"""
     return isinstance(caller_info.typemap[expr.args[0].name], InlineType)
 
 
-@overload(wrench_of, inline=_only_inline_sets, jit_options=JIT)
-def _ov_wrench(fns, inp, p, x, W):
+def _compiled(fns, role):
+    """``role`` of the inlined set ``fns`` (an InlineType): its compiled function."""
+    try:
+        return getattr(_INLINE[fns.key], role)
+    except KeyError:
+        raise TypeError(
+            f"no inlined controller {fns.key!r} in this process: compile its functions "
+            "(compile_controller(..., inline=...)) before the loop that calls them"
+        ) from None
+
+
+@overload(stage_wrench_of, inline=_only_inline_sets, jit_options=JIT)
+def _ov_stage_wrench(fns, inp, p, x, W):
     if isinstance(fns, InlineType):
         f = _inlined(fns, "wrench")
+        return lambda fns, inp, p, x, W: f(inp, p, x, W)
+    return lambda fns, inp, p, x, W: fns[0][0](inp, p, x, W)
+
+
+@overload(wrench_of, jit_options=JIT)
+def _ov_wrench(fns, inp, p, x, W):
+    if isinstance(fns, InlineType):
+        f = _compiled(fns, "wrench")
         return lambda fns, inp, p, x, W: f(inp, p, x, W)
     return lambda fns, inp, p, x, W: fns[0][0](inp, p, x, W)
 
@@ -260,7 +282,7 @@ def _ov_wrench(fns, inp, p, x, W):
 @overload(update_of, jit_options=JIT)
 def _ov_update(fns, inp, p, x, W, x_next):
     if isinstance(fns, InlineType):
-        f = _inlined(fns, "update")
+        f = _compiled(fns, "update")
         return lambda fns, inp, p, x, W, x_next: f(inp, p, x, W, x_next)
     return lambda fns, inp, p, x, W, x_next: fns[1][0](inp, p, x, W, x_next)
 
@@ -268,7 +290,7 @@ def _ov_update(fns, inp, p, x, W, x_next):
 @overload(potential_of, jit_options=JIT)
 def _ov_potential(fns, inp, p, x):
     if isinstance(fns, InlineType):
-        f = _inlined(fns, "potential")
+        f = _compiled(fns, "potential")
         return lambda fns, inp, p, x: f(inp, p, x)
     return lambda fns, inp, p, x: fns[2][0](inp, p, x)
 

@@ -21,8 +21,8 @@ controller ticks (the wind, a user environment's wrench, ΔW_c) those of
 The controller is whatever the loop passes in ``law`` (:class:`Law`): its
 compiled functions (:mod:`phuav.control.interface`) are called through
 function pointers, so this one compiled kernel serves every controller (or,
-for an inlined set such as the paper's EB-PBC, directly, in a kernel compiled
-for it: :func:`~phuav.control.interface.wrench_of`).  Its
+for an inlined set such as the paper's EB-PBC, inlined, in a kernel compiled
+for it: :func:`~phuav.control.interface.stage_wrench_of`).  Its
 ``wrench`` is the continuous law W_cl, evaluated at every stage on the true
 state (the controller's state and reference held over the tick): it is the
 actuator wrench when ``law.ideal``, and the reference of ``E_mismatch``.
@@ -48,7 +48,7 @@ from numba import njit
 
 from phuav._jit import JIT, borrow, core, inline_core, local
 from phuav._layout import Layout
-from phuav.control.interface import dissipation_of, wrench_of
+from phuav.control.interface import dissipation_of, stage_wrench_of
 from phuav.lie.se3 import _ad_apply, _cross_into, _mul4_into, _se3_exp_into
 from phuav.model.dynamics import _pdot_into, _twist_into
 from phuav.model.environment import CI, CONTACT_SIZE, E, _gap, contact_force
@@ -155,7 +155,7 @@ def _deriv(H, P, wr, plant, drive, law, T, dP, dwr, dacc):
                 inp.H[a, b] = H[a, b]
         for i in range(6):
             inp.T[i] = T[i]
-        wrench_of(law.fns, inp, law.p, law.x, Wcl)
+        stage_wrench_of(law.fns, inp, law.p, law.x, Wcl)
     else:
         for i in range(6):
             Wcl[i] = 0.0
