@@ -39,13 +39,16 @@ a small dummy input array (``_D3``, ``_D4``, ``_D6``) whose length fixes it.
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import functools
 import hashlib
 import importlib.machinery
 import importlib.util
+import inspect
 import os
 import sys
+import textwrap
 import threading
 import warnings
 from pathlib import Path
@@ -151,6 +154,119 @@ _preload_cython_blas()
 CACHE_DIR = _source_keyed_cache_dir()
 if CACHE_DIR is not None:
     numba.config.CACHE_DIR = CACHE_DIR
+
+
+# -- numba's IR inliner, made linear for phuav's own cores -----------------------------
+#
+# An ``inline="always"`` core is inlined by numba's InlineWorker: at every call
+# site it runs the untyped pipeline on the callee afresh (and so, recursively, on
+# every core the callee inlines), then deep-copies the callee's IR twice, block by
+# block, each block with its own copy of the function's whole scope: a cost in
+# (blocks x variables) per copy.  With the controller's law inlined at each
+# integrator stage that was a fifth of the loop's first compile.  For phuav's own
+# functions (module ``phuav.*``) the two methods below do the same work once: the
+# untyped IR of a core is computed once per compile context and reused (the
+# inliner copies it before it changes anything), and a copy is one deep copy of
+# all the blocks (one scope, as in the original IR).  The compiled code is the
+# same: the three built-in scenarios' logs are bit for bit those of the stock
+# inliner (tests/test_jit.py compares the two).  Everything else numba compiles
+# keeps numba's own path, and so does everything if numba's code is not the text
+# this was written for (then the first compile is slower, nothing else), or if
+# PHUAV_STOCK_INLINER is set.
+
+_STOCK_COPY = """\
+def copy_ir(the_ir):
+    kernel_copy = the_ir.copy()
+    kernel_copy.blocks = {}
+    for block_label, block in the_ir.blocks.items():
+        new_block = copy.deepcopy(the_ir.blocks[block_label])
+        kernel_copy.blocks[block_label] = new_block
+    return kernel_copy
+"""
+
+_LINEAR_COPY = """\
+def copy_ir(the_ir):
+    kernel_copy = the_ir.copy()
+    if _phuav_owns(the_ir.func_id.func):
+        kernel_copy.blocks = copy.deepcopy(the_ir.blocks)
+        return kernel_copy
+    kernel_copy.blocks = {}
+    for block_label, block in the_ir.blocks.items():
+        new_block = copy.deepcopy(the_ir.blocks[block_label])
+        kernel_copy.blocks[block_label] = new_block
+    return kernel_copy
+"""
+
+_STOCK_INLINE_FUNCTION = """\
+callee_ir = self.run_untyped_passes(function)
+freevars = function.__code__.co_freevars
+return self.inline_ir(caller_ir, block, i, callee_ir, freevars,
+                      arg_typs=arg_typs)
+"""
+
+#: (function, typing and target contexts, flags) -> its untyped IR (never changed)
+_UNTYPED_IR: dict = {}
+
+
+def _phuav_owns(fn) -> bool:
+    return (getattr(fn, "__module__", None) or "").partition(".")[0] == "phuav"
+
+
+def _flag_values(flags) -> tuple:
+    v = {k: repr(x) for k, x in flags.values().items()}
+    v["enable_ssa"] = "False"  # what run_untyped_passes sets, whatever the caller's
+    return tuple(sorted(v.items()))
+
+
+def _indented(text: str, source: str) -> str:
+    """``text`` (dedented lines) at the indentation its first line has in ``source``."""
+    first = text.splitlines()[0]
+    for line in source.splitlines():
+        if line.strip() == first.strip():
+            return textwrap.indent(text, line[: len(line) - len(line.lstrip())])
+    return text
+
+
+def _linear_inliner() -> bool:
+    """Install the two methods (see above); True if they are in use."""
+    if os.environ.get("PHUAV_STOCK_INLINER"):
+        return False
+    try:
+        from numba.core import inline_closurecall as ic
+
+        worker = ic.InlineWorker
+        lines, first = inspect.getsourcelines(worker.inline_ir)
+        src = textwrap.dedent("".join(lines))
+        stock = _indented(_STOCK_COPY, src)
+        body = textwrap.dedent("".join(inspect.getsourcelines(worker.inline_function)[0]))
+        if src.count(stock) != 1 or _indented(_STOCK_INLINE_FUNCTION, body) not in body:
+            return False
+        tree = ast.parse(src.replace(stock, _indented(_LINEAR_COPY, src)))
+        ast.increment_lineno(tree, first - 1)  # tracebacks name numba's own lines
+        ns = dict(vars(ic), _phuav_owns=_phuav_owns)
+        exec(compile(tree, inspect.getsourcefile(worker), "exec"), ns)
+        linear_inline_ir = ns["inline_ir"]
+    except Exception:  # pragma: no cover - numba's code is not what this was written for
+        return False
+    stock_inline_function = worker.inline_function
+
+    def inline_function(self, caller_ir, block, i, function, arg_typs=None):
+        if not _phuav_owns(function) or self.locals or function.__code__.co_freevars:
+            return stock_inline_function(self, caller_ir, block, i, function, arg_typs)
+        key = (function, id(self.typingctx), id(self.targetctx), _flag_values(self.flags))
+        callee_ir = _UNTYPED_IR.get(key)
+        if callee_ir is None:
+            callee_ir = _UNTYPED_IR[key] = self.run_untyped_passes(function)
+        return self.inline_ir(caller_ir, block, i, callee_ir, (), arg_typs=arg_typs)
+
+    inline_function.__doc__ = stock_inline_function.__doc__
+    worker.inline_ir = linear_inline_ir
+    worker.inline_function = inline_function
+    return True
+
+
+#: True when phuav's cores are inlined by the linear methods above.
+LINEAR_INLINER = _linear_inliner()
 
 
 def cache_state() -> tuple[str | None, int]:
