@@ -127,15 +127,47 @@ def test_the_animation_is_announced_and_named(tmp_path):
     assert (tmp_path / "a" / "animation.gif").stat().st_size > 0
 
 
+def _a_cold_cache(root: Path) -> Path:
+    """A numba cache under ``root`` (the NUMBA_CACHE_DIR to give a run) that phuav
+    counts as cold: a copy of this process's warm one with the loop's driver
+    (``_run_block``) and all but the 19 largest of the other kernels taken out
+    (the CLI's test is "fewer than WARM_KERNELS = 20"), so that a run recompiles
+    the driver and the small kernels (seconds) instead of the whole loop from an
+    empty cache (~1 min; the fresh-clone check and CI's first compile do that).
+    Without a writable cache in this process: an empty one."""
+    import shutil
+
+    import phuav
+    import phuav._jit as jit
+
+    if jit.CACHE_DIR is None:
+        return root
+    phuav.simulate(phuav.scenario("free-flight", duration=0.02), quiet_warnings=True)  # warm
+    src = Path(jit.CACHE_DIR)
+    dst = root / ("phuav-" + src.name.removeprefix("phuav-"))  # the folder phuav keys
+    shutil.copytree(src, dst)
+    index = list(dst.rglob("*.nbi"))
+    driver = [p for p in index if p.name.startswith("loop._run_block-")]
+    assert driver, sorted(p.name for p in index)  # the copy has the loop, and its name
+    size = {p: sum(q.stat().st_size for q in p.parent.glob(p.name[: -len(".nbi")] + ".*"))
+            for p in index}  # fmt: skip
+    kept = sorted((p for p in index if p not in driver), key=size.get, reverse=True)[:19]
+    for p in index:
+        if p not in kept:
+            for q in p.parent.glob(p.name[: -len(".nbi")] + ".*"):
+                q.unlink()
+    return root
+
+
 def test_first_use_says_it_compiles_and_keeps_it_out_of_the_run_time(tmp_path):
-    """With an empty numba cache the run announces the compile, times it apart,
+    """With a cold numba cache the run announces the compile, times it apart,
     and its own wall-clock is the warm one (item 1)."""
-    import os
     import subprocess
 
     from test_cli import PHUAV
 
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    cache = _a_cold_cache(tmp_path / "cache")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
     r = subprocess.run([*PHUAV, "run", "free-flight", "--duration", "0.1", "--no-plots",
                         "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, env=env, timeout=900)  # fmt: skip
@@ -143,13 +175,14 @@ def test_first_use_says_it_compiles_and_keeps_it_out_of_the_run_time(tmp_path):
     assert "phuav: compiling phuav's kernels, once per install" in r.stderr
     assert "not counted in the run's wall-clock" in r.stderr
     wall = float(r.stdout.split("wall-clock")[1].split("│")[1].split()[0])
-    # a spec, not an accuracy: the compile (~25 s, README) is not in it; the warm
-    # 0.1 s run takes well under a second (observed "0.0"), 5 s allows a loaded VM
+    # a spec, not an accuracy: the compile is not in it; the warm 0.1 s run
+    # takes well under a second (observed "0.0"), 5 s allows a loaded VM
     assert wall < 5.0
     d = subprocess.run([*PHUAV, "doctor"], capture_output=True, text=True, env=env, timeout=300)
     assert d.returncode == 0, d.stderr
-    for line in ("numba cache: " + str(tmp_path / "cache"), "warm", "numba threads:", "Chromium"):
+    for line in ("numba cache: " + str(cache), "warm", "numba threads:", "Chromium"):
         assert line in d.stdout, line
+    assert "cold" not in d.stdout.split("numba cache:")[1].splitlines()[0]  # it compiled
 
 
 def test_a_users_numba_cache_dir_is_still_keyed_by_the_source(tmp_path):
