@@ -10,6 +10,7 @@ equivalent (then its entry says why, and it is not counted).
     python tools/mutate.py --quick       # five, one per area, each on one fast test (CI)
     python tools/mutate.py --only drag_sign,motor_tau
     python tools/mutate.py --list
+    python tools/mutate.py --jobs 1      # one mutant at a time (default: one per CPU)
 
 The short form (``--quick``, run by ``tests/test_mutate.py`` in CI) takes the
 five entries named in ``QUICK``, one each in the allocation, the controller,
@@ -22,13 +23,16 @@ full form runs each mutant's whole test files.
 Each ``old`` text must occur exactly once in its file: when the code moves,
 the tool says which entry to update rather than testing nothing.  The copy
 gets its own numba cache (the source hash changes anyway), so nothing here
-touches the checkout or its cache.  Exit status 0 when every non-equivalent
+touches the checkout or its cache.  The mutants are independent processes:
+``--jobs`` of them run at once (one per CPU by default; each compiles on one
+core), and their lines are printed in the list's order.  Exit status 0 when every non-equivalent
 mutant is killed, 1 otherwise.
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import os
 import shutil
 import subprocess
@@ -238,6 +242,19 @@ def _run(m: Mutation | None, python: str, timeout: float, tests=None, quick=Fals
     return "error", time.perf_counter() - t0, last
 
 
+def _cpus() -> int:
+    """The CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _verdict(k, n, m, verdict, dt, last):
+    print(f"[{k:2d}/{n}] {m.name:22s} {verdict:9s} {dt:5.0f} s  {m.what}"
+          + (f"  (by {last})" if verdict.startswith("killed") else ""), flush=True)  # fmt: skip
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true",
@@ -245,7 +262,11 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma-separated mutation names")
     ap.add_argument("--list", action="store_true", help="list the mutations and exit")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per mutant")
+    ap.add_argument("--jobs", type=int, default=_cpus(),
+                    help="mutants run at once (default: one per CPU)")  # fmt: skip
     a = ap.parse_args(argv)
+    if a.jobs < 1:
+        raise SystemExit(f"--jobs must be 1 or more; got {a.jobs}")
     chosen = [m for m in MUTATIONS if m.name in QUICK] if a.quick else MUTATIONS
     if a.quick and ({m.name for m in chosen} != set(QUICK) or not all(m.quick for m in chosen)):
         raise SystemExit("QUICK names a mutation that is not in MUTATIONS or has no quick test")
@@ -262,24 +283,29 @@ def main(argv=None) -> int:
     for m in chosen:  # every entry still matches the code, before anything runs
         _source(ROOT, m)
     files = sorted({t for m in chosen for t in ((m.quick,) if a.quick else m.tests)})
-    verdict, dt, last = _run(None, sys.executable, a.timeout, files)
-    if verdict != "survived":  # the copy itself must pass, or every mutant looks killed
-        raise SystemExit(f"the unmutated copy fails its tests ({last}); fix that first")
-    print(f"control: the unmutated copy passes {', '.join(files)} ({dt:.0f} s)")
-    print(f"{len(chosen)} mutations; each runs its tests on a fresh copy (numba compiles)")
     killed, survivors, equivalent, errors = 0, [], [], []
-    for k, m in enumerate(chosen, 1):
-        verdict, dt, last = _run(m, sys.executable, a.timeout, quick=a.quick)
-        print(f"[{k:2d}/{len(chosen)}] {m.name:22s} {verdict:9s} {dt:5.0f} s  {m.what}"
-              + (f"  (by {last})" if verdict.startswith("killed") else ""), flush=True)  # fmt: skip
-        if verdict.startswith("killed"):
-            killed += 1
-        elif verdict == "error":
-            errors.append((m, last))
-        elif m.equivalent:
-            equivalent.append(m)
-        else:
-            survivors.append((m, last))
+    with concurrent.futures.ThreadPoolExecutor(max_workers=a.jobs) as pool:
+        control = pool.submit(_run, None, sys.executable, a.timeout, files)
+        runs = [pool.submit(_run, m, sys.executable, a.timeout, quick=a.quick) for m in chosen]
+        verdict, dt, last = control.result()
+        if verdict != "survived":  # the copy itself must pass, or every mutant looks killed
+            for r in runs:
+                r.cancel()
+            raise SystemExit(f"the unmutated copy fails its tests ({last}); fix that first")
+        print(f"control: the unmutated copy passes {', '.join(files)} ({dt:.0f} s)")
+        print(f"{len(chosen)} mutations; each runs its tests on a fresh copy (numba compiles), "
+              f"{a.jobs} at a time")  # fmt: skip
+        results = (r.result() for r in runs)  # in the list's order, as each is done
+        for k, (m, (verdict, dt, last)) in enumerate(zip(chosen, results), 1):
+            _verdict(k, len(chosen), m, verdict, dt, last)
+            if verdict.startswith("killed"):
+                killed += 1
+            elif verdict == "error":
+                errors.append((m, last))
+            elif m.equivalent:
+                equivalent.append(m)
+            else:
+                survivors.append((m, last))
     scored = len(chosen) - len(equivalent)
     print(f"\nkill score: {killed}/{scored} non-equivalent mutants killed"
           + (f" ({len(equivalent)} equivalent, not counted)" if equivalent else ""))  # fmt: skip
