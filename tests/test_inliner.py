@@ -39,18 +39,23 @@ print(np.concatenate([np.ravel(o) for o in out]).tobytes().hex())
 
 
 def _probe(tmp_path, name, **env):
+    """The probe in a process of its own, with its own empty cache (started, not waited for)."""
     e = {k: v for k, v in os.environ.items() if k != "PHUAV_STOCK_INLINER"}
     e.update(NUMBA_CACHE_DIR=str(tmp_path / name), **env)
-    r = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, env=e,
-                       timeout=600)  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    head, bits = r.stdout.split()[:2], r.stdout.split()[2]
-    return head, bits
+    return subprocess.Popen([sys.executable, "-c", PROBE], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=e)  # fmt: skip
+
+
+def _result(p):
+    out, err = p.communicate(timeout=600)
+    assert p.returncode == 0, err
+    flag, n, bits = out.split()
+    return flag, n, bits
 
 
 def test_the_linear_inliner_compiles_the_same_bits_as_numbas_own(tmp_path):
-    (on, n_on), linear = _probe(tmp_path, "linear")
-    (off, n_off), stock = _probe(tmp_path, "stock", PHUAV_STOCK_INLINER="1")
+    linear, stock = _probe(tmp_path, "linear"), _probe(tmp_path, "stock", PHUAV_STOCK_INLINER="1")
+    (on, n_on, linear), (off, n_off, stock) = _result(linear), _result(stock)  # both at once
     assert off == "False" and n_off == "0"  # the reference really is numba's own path
     if jit.LINEAR_INLINER:  # this numba is the one it was written for: it is in use
         assert on == "True" and int(n_on) > 0

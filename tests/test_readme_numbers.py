@@ -349,8 +349,8 @@ def test_the_stronger_wind_drifts(over, seed3, lo, hi):
     """The tilted hover in 0.5 m/s of wind and 0.5 m/s of gusts, seeds 0–11 (seed 3
     the issue's): the largest position error of each run."""
     seeds = range(12) if lo is not None else [3]
-    drift = {k: _sim("tilted-hover", *WIND, *over, f"seed={k}").summary() for k in seeds}
-    drift = {k: s["max_position_error_m"] for k, s in drift.items()}
+    runs = {k: _sim("tilted-hover", *WIND, *over, f"seed={k}") for k in seeds}
+    drift = {k: r.summary()["max_position_error_m"] for k, r in runs.items()}
     _to_digits(drift[3], seed3)
     if lo is not None:
         _to_digits(min(drift.values()), lo)
@@ -359,8 +359,8 @@ def test_the_stronger_wind_drifts(over, seed3, lo, hi):
         _to_digits(max(drift[k] for k in range(8)), "10.8")
         _quoted("drifts 0.8–10.8 m over\n  seeds 0–7")
     if over == BOTH:  # what it gives up: roll, by the yield
-        yielded = [_sim("tilted-hover", *WIND, *over, f"seed={k}").to_pandas() for k in seeds]
-        _to_digits(max(np.degrees(d.ctrl_att_yield.max()) for d in yielded), "9.0")
+        yielded = [r.to_pandas().ctrl_att_yield.max() for r in runs.values()]
+        _to_digits(np.degrees(max(yielded)), "9.0")
     _quoted("drifts 8.1 m (seeds 0–11: 0.8–11.5 m) | 7.8 m (0.8–11.5 m); `priority-force`: "
             "7.9 m | 0.18 m (0.08–0.24 m) | **0.19 m (seeds 0–11: 0.08–0.21 m)**, yielding at "
             "most 9.0° of roll | 8.9 m (0.8–12.4 m) |",
