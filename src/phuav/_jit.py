@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import ast
 import contextlib
+import copy
 import functools
 import hashlib
 import importlib.machinery
@@ -58,6 +59,7 @@ import numpy as np
 from numba import guvectorize, njit
 from numba.core import cgutils
 from numba.core import types as nbtypes
+from numba.core.ir_utils import build_definitions
 from numba.extending import intrinsic
 
 
@@ -162,16 +164,20 @@ if CACHE_DIR is not None:
 # site it runs the untyped pipeline on the callee afresh (and so, recursively, on
 # every core the callee inlines), then deep-copies the callee's IR twice, block by
 # block, each block with its own copy of the function's whole scope: a cost in
-# (blocks x variables) per copy.  With the controller's law inlined at each
-# integrator stage that was a fifth of the loop's first compile.  For phuav's own
-# functions (module ``phuav.*``) the two methods below do the same work once: the
-# untyped IR of a core is computed once per compile context and reused (the
-# inliner copies it before it changes anything), and a copy is one deep copy of
-# all the blocks (one scope, as in the original IR).  The compiled code is the
-# same: the three built-in scenarios' logs are bit for bit those of the stock
-# inliner (tests/test_jit.py compares the two).  Everything else numba compiles
-# keeps numba's own path, and so does everything if numba's code is not the text
-# this was written for (then the first compile is slower, nothing else), or if
+# (blocks x variables) per copy.  numba's overload templates run the same
+# pipeline on an ``inline=`` overload's implementation at every resolution (the
+# controller calls of phuav.control.interface).  With the controller's law
+# inlined at each integrator stage that was a fifth of the loop's first compile.
+# For phuav's own functions (module ``phuav.*``, no closure, no ``locals=``) the
+# three methods below do the same work once: the untyped IR of a function is
+# computed once per compile context (contexts, flags, SSA or not) and kept
+# unchanged; the inliner, which copies it before it changes anything, gets it as
+# it is, and any other caller gets a copy; and a copy is one deep copy of all the
+# blocks (one scope, as in the original IR).  The compiled code is the same: the
+# three built-in scenarios' logs are bit for bit those of the stock inliner, and
+# tests/test_inliner.py compares the two.  Everything else numba compiles keeps
+# numba's own path, and so does everything if numba's code is not the text this
+# was written for (then the first compile is slower, nothing else), or if
 # PHUAV_STOCK_INLINER is set.
 
 _STOCK_COPY = """\
@@ -204,7 +210,7 @@ return self.inline_ir(caller_ir, block, i, callee_ir, freevars,
                       arg_typs=arg_typs)
 """
 
-#: (function, typing and target contexts, flags) -> its untyped IR (never changed)
+#: (function, enable_ssa, typing and target contexts, flags) -> its untyped IR (never changed)
 _UNTYPED_IR: dict = {}
 
 
@@ -214,7 +220,7 @@ def _phuav_owns(fn) -> bool:
 
 def _flag_values(flags) -> tuple:
     v = {k: repr(x) for k, x in flags.values().items()}
-    v["enable_ssa"] = "False"  # what run_untyped_passes sets, whatever the caller's
+    v.pop("enable_ssa", None)  # run_untyped_passes sets it: its argument is in the key
     return tuple(sorted(v.items()))
 
 
@@ -228,7 +234,7 @@ def _indented(text: str, source: str) -> str:
 
 
 def _linear_inliner() -> bool:
-    """Install the two methods (see above); True if they are in use."""
+    """Install the three methods (see above); True if they are in use."""
     if os.environ.get("PHUAV_STOCK_INLINER"):
         return False
     try:
@@ -249,19 +255,44 @@ def _linear_inliner() -> bool:
     except Exception:  # pragma: no cover - numba's code is not what this was written for
         return False
     stock_inline_function = worker.inline_function
+    stock_untyped = worker.run_untyped_passes
+    side_effect = "state.flags = self.flags\n        state.flags.enable_ssa = enable_ssa\n"
+    if side_effect not in inspect.getsource(stock_untyped):
+        return False
+
+    def untyped(self, func, enable_ssa):
+        """The memoised untyped IR of ``func`` (never changed: callers get copies)."""
+        key = (func, enable_ssa, id(self.typingctx), id(self.targetctx), _flag_values(self.flags))
+        found = _UNTYPED_IR.get(key)
+        if found is None:
+            found = _UNTYPED_IR[key] = stock_untyped(self, func, enable_ssa)
+        else:
+            self.flags.enable_ssa = enable_ssa  # what the stock method does to the flags
+        return found
+
+    def reusable(self, func):
+        return _phuav_owns(func) and not self.locals and not func.__code__.co_freevars
+
+    def run_untyped_passes(self, func, enable_ssa=False):
+        if not reusable(self, func):
+            return stock_untyped(self, func, enable_ssa)
+        found = untyped(self, func, enable_ssa)
+        out = found.copy()  # the caller changes it (numba's overload templates do)
+        out.blocks = copy.deepcopy(found.blocks)
+        out._definitions = build_definitions(out.blocks)
+        return out
 
     def inline_function(self, caller_ir, block, i, function, arg_typs=None):
-        if not _phuav_owns(function) or self.locals or function.__code__.co_freevars:
+        if not reusable(self, function):
             return stock_inline_function(self, caller_ir, block, i, function, arg_typs)
-        key = (function, id(self.typingctx), id(self.targetctx), _flag_values(self.flags))
-        callee_ir = _UNTYPED_IR.get(key)
-        if callee_ir is None:
-            callee_ir = _UNTYPED_IR[key] = self.run_untyped_passes(function)
+        callee_ir = untyped(self, function, False)  # inline_ir copies it before any change
         return self.inline_ir(caller_ir, block, i, callee_ir, (), arg_typs=arg_typs)
 
     inline_function.__doc__ = stock_inline_function.__doc__
+    run_untyped_passes.__doc__ = stock_untyped.__doc__
     worker.inline_ir = linear_inline_ir
     worker.inline_function = inline_function
+    worker.run_untyped_passes = run_untyped_passes
     return True
 
 
