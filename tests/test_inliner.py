@@ -4,7 +4,9 @@ compiles what numba's own inliner compiles.
 The reference is numba's stock inliner itself (``PHUAV_STOCK_INLINER=1``), in
 a process of its own with its own cache: the EB-PBC's batched wrench, potential
 and dissipation and SE(3)'s exp and log (cores that inline cores that inline
-cores) give the same bits on the same random inputs both ways.  The whole loop is
+cores), and the kernel's two stage calls of the inlined EB-PBC (numba's overload
+templates, and its inlining of typed IR), give the same bits on the same random
+inputs both ways, and the linear one reused IR it had computed.  The whole loop is
 checked the same way by hand (the three built-in scenarios' logs, md5 in
 benchmarks/RESULTS.md, 2026-12-22 evening): a cold compile of it is a minute,
 too long for CI twice."""
@@ -33,7 +35,22 @@ H = se3.exp(tw)
 H_D = se3.exp(rng.normal(size=(64, 6)))
 T = rng.normal(size=(64, 6))
 out = [c.wrench(H, T, H_D), c.potential(H, H_D), c.dissipation(T), H, se3.log(H)]
-print(jit.LINEAR_INLINER, len(jit._UNTYPED_IR))
+# the stage calls of the loop's kernel: numba's overload templates and typed inlining
+from numba import njit
+from phuav.control.interface import CONTROLLER_INPUT, dissipation_of, stage_wrench_of
+spec = c.compiled()
+fns = spec.functions.as_tuple()  # the inlined set
+@njit
+def stage(fns, inp, p, x, W):
+    stage_wrench_of(fns, inp, p, x, W)
+    return dissipation_of(fns, inp, p, x)
+rec = np.zeros(1, dtype=CONTROLLER_INPUT)
+W = np.empty(6)
+for k in range(8):
+    rec[0]["H"], rec[0]["T"], rec[0]["H_ref"] = H[k], T[k], H_D[k]
+    d = stage(fns, rec[0], spec.params, spec.x0, W)
+    out.append(np.r_[W, d])
+print(jit.LINEAR_INLINER, jit.UNTYPED_REUSED["n"])
 print(np.concatenate([np.ravel(o) for o in out]).tobytes().hex())
 """
 
@@ -58,7 +75,7 @@ def test_the_linear_inliner_compiles_the_same_bits_as_numbas_own(tmp_path):
     (on, n_on, linear), (off, n_off, stock) = _result(linear), _result(stock)  # both at once
     assert off == "False" and n_off == "0"  # the reference really is numba's own path
     if jit.LINEAR_INLINER:  # this numba is the one it was written for: it is in use
-        assert on == "True" and int(n_on) > 0
+        assert on == "True" and int(n_on) > 0  # and it reused what it memoised
     assert len(linear) == len(stock) > 0
     assert linear == stock
 

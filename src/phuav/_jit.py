@@ -59,6 +59,7 @@ import numpy as np
 from numba import guvectorize, njit
 from numba.core import cgutils
 from numba.core import types as nbtypes
+from numba.core.consts import ConstantInference
 from numba.core.ir_utils import build_definitions
 from numba.extending import intrinsic
 
@@ -170,9 +171,11 @@ if CACHE_DIR is not None:
 # inlined at each integrator stage that was a fifth of the loop's first compile.
 # For phuav's own functions (module ``phuav.*``, no closure, no ``locals=``) the
 # three methods below do the same work once: the untyped IR of a function is
-# computed once per compile context (contexts, flags, SSA or not) and kept
-# unchanged; the inliner, which copies it before it changes anything, gets it as
-# it is, and any other caller gets a copy; and a copy is one deep copy of all the
+# computed once per compile context (contexts, flags, SSA or not, and the objects
+# its globals name, which numba reads as compile-time constants; not those of the
+# cores it inlines: phuav rebinds no module global that compiled code reads) and
+# kept unchanged; the inliner, which copies it before it changes anything, gets
+# it as it is, and any other caller gets a copy; and a copy is one deep copy of all the
 # blocks (one scope, as in the original IR).  The compiled code is the same: the
 # three built-in scenarios' logs are bit for bit those of the stock inliner, and
 # tests/test_inliner.py compares the two.  Everything else numba compiles keeps
@@ -203,15 +206,19 @@ def copy_ir(the_ir):
     return kernel_copy
 """
 
-_STOCK_INLINE_FUNCTION = """\
-callee_ir = self.run_untyped_passes(function)
-freevars = function.__code__.co_freevars
-return self.inline_ir(caller_ir, block, i, callee_ir, freevars,
-                      arg_typs=arg_typs)
-"""
+#: sha256 (first 16 hex digits) of the source of numba's three methods as these were
+#: written and checked for (numba 0.68.1): any other text keeps numba's own path.
+_STOCK_SOURCES = {
+    "inline_ir": "26fd2b7600c9d929",
+    "inline_function": "1b53f183258e659d",
+    "run_untyped_passes": "b6ca82e78918c615",
+}
 
-#: (function, enable_ssa, typing and target contexts, flags) -> its untyped IR (never changed)
+#: (function, its globals, enable_ssa, typing and target contexts, flags) ->
+#: (its untyped IR, never changed; the flags' enable_ssa after the stock method)
 _UNTYPED_IR: dict = {}
+#: How often a memoised untyped IR was reused (the test of this path reads it).
+UNTYPED_REUSED = {"n": 0}
 
 
 def _phuav_owns(fn) -> bool:
@@ -241,34 +248,38 @@ def _linear_inliner() -> bool:
         from numba.core import inline_closurecall as ic
 
         worker = ic.InlineWorker
+        for name, digest in _STOCK_SOURCES.items():
+            text = inspect.getsource(getattr(worker, name))
+            if hashlib.sha256(text.encode()).hexdigest()[:16] != digest:
+                return False
         lines, first = inspect.getsourcelines(worker.inline_ir)
         src = textwrap.dedent("".join(lines))
         stock = _indented(_STOCK_COPY, src)
-        body = textwrap.dedent("".join(inspect.getsourcelines(worker.inline_function)[0]))
-        if src.count(stock) != 1 or _indented(_STOCK_INLINE_FUNCTION, body) not in body:
+        if src.count(stock) != 1:
             return False
         tree = ast.parse(src.replace(stock, _indented(_LINEAR_COPY, src)))
-        ast.increment_lineno(tree, first - 1)  # tracebacks name numba's own lines
+        ast.increment_lineno(tree, first - 1)  # tracebacks name numba's lines (+3 after copy_ir)
         ns = dict(vars(ic), _phuav_owns=_phuav_owns)
-        exec(compile(tree, inspect.getsourcefile(worker), "exec"), ns)
+        exec(compile(tree, inspect.getsourcefile(worker), "exec", dont_inherit=True), ns)
         linear_inline_ir = ns["inline_ir"]
     except Exception:  # pragma: no cover - numba's code is not what this was written for
         return False
     stock_inline_function = worker.inline_function
     stock_untyped = worker.run_untyped_passes
-    side_effect = "state.flags = self.flags\n        state.flags.enable_ssa = enable_ssa\n"
-    if side_effect not in inspect.getsource(stock_untyped):
-        return False
 
     def untyped(self, func, enable_ssa):
         """The memoised untyped IR of ``func`` (never changed: callers get copies)."""
-        key = (func, enable_ssa, id(self.typingctx), id(self.targetctx), _flag_values(self.flags))
+        names = func.__code__.co_names  # the globals it reads, as they are now
+        seen = tuple(id(func.__globals__.get(n)) for n in names)
+        key = (func, seen, enable_ssa, self.typingctx, self.targetctx, _flag_values(self.flags))
         found = _UNTYPED_IR.get(key)
         if found is None:
-            found = _UNTYPED_IR[key] = stock_untyped(self, func, enable_ssa)
+            found = _UNTYPED_IR[key] = (stock_untyped(self, func, enable_ssa),
+                                        self.flags.enable_ssa)  # fmt: skip
         else:
-            self.flags.enable_ssa = enable_ssa  # what the stock method does to the flags
-        return found
+            UNTYPED_REUSED["n"] += 1
+            self.flags.enable_ssa = found[1]  # what the stock method leaves in the flags
+        return found[0]
 
     def reusable(self, func):
         return _phuav_owns(func) and not self.locals and not func.__code__.co_freevars
@@ -279,7 +290,9 @@ def _linear_inliner() -> bool:
         found = untyped(self, func, enable_ssa)
         out = found.copy()  # the caller changes it (numba's overload templates do)
         out.blocks = copy.deepcopy(found.blocks)
+        out.block_entry_vars = {}
         out._definitions = build_definitions(out.blocks)
+        out._consts = ConstantInference(out)
         return out
 
     def inline_function(self, caller_ir, block, i, function, arg_typs=None):
