@@ -42,6 +42,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from phuav.app.sweep.runner import _usable_cpus  # the CPUs this process may run on
+
 ROOT = Path(__file__).resolve().parent.parent
 
 #: the tests run against every mutant unless an entry names its own
@@ -242,14 +244,6 @@ def _run(m: Mutation | None, python: str, timeout: float, tests=None, quick=Fals
     return "error", time.perf_counter() - t0, last
 
 
-def _cpus() -> int:
-    """The CPUs this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
 def _verdict(k, n, m, verdict, dt, last):
     print(f"[{k:2d}/{n}] {m.name:22s} {verdict:9s} {dt:5.0f} s  {m.what}"
           + (f"  (by {last})" if verdict.startswith("killed") else ""), flush=True)  # fmt: skip
@@ -262,7 +256,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma-separated mutation names")
     ap.add_argument("--list", action="store_true", help="list the mutations and exit")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per mutant")
-    ap.add_argument("--jobs", type=int, default=_cpus(),
+    ap.add_argument("--jobs", type=int, default=_usable_cpus(),
                     help="mutants run at once (default: one per CPU)")  # fmt: skip
     a = ap.parse_args(argv)
     if a.jobs < 1:
