@@ -1,7 +1,9 @@
-"""phuav's linear IR inliner (``phuav._jit``, "numba's IR inliner, made linear")
-compiles what numba's own inliner compiles.
+"""phuav's changes to numba's compiler (``phuav._jit``) compile what numba's own
+compiler compiles: the linear IR inliner ("numba's IR inliner, made linear"), the
+one-step read of the compiler flags, and the garbage collector's threshold while
+phuav compiles.
 
-The reference is numba's stock inliner itself (``PHUAV_STOCK_INLINER=1``), in
+The reference is numba's stock compiler itself (``PHUAV_STOCK_NUMBA=1``), in
 a process of its own with its own cache: the EB-PBC's batched wrench, potential
 and dissipation and SE(3)'s exp and log (cores that inline cores that inline
 cores), and the kernel's two stage calls of the inlined EB-PBC (numba's overload
@@ -13,11 +15,18 @@ too long for CI twice."""
 
 from __future__ import annotations
 
+import gc
 import os
 import subprocess
 import sys
+import warnings
 
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from numba import njit
+from numba.core.compiler import Flags
+from numba.core.targetconfig import TargetConfig
 
 import phuav._jit as jit
 
@@ -50,14 +59,14 @@ for k in range(8):
     rec[0]["H"], rec[0]["T"], rec[0]["H_ref"] = H[k], T[k], H_D[k]
     d = stage(fns, rec[0], spec.params, spec.x0, W)
     out.append(np.r_[W, d])
-print(jit.LINEAR_INLINER, jit.UNTYPED_REUSED["n"])
+print(jit.LINEAR_INLINER and jit.FAST_FLAGS, jit.UNTYPED_REUSED["n"])
 print(np.concatenate([np.ravel(o) for o in out]).tobytes().hex())
 """
 
 
 def _probe(tmp_path, name, **env):
     """The probe in a process of its own, with its own empty cache (started, not waited for)."""
-    e = {k: v for k, v in os.environ.items() if k != "PHUAV_STOCK_INLINER"}
+    e = {k: v for k, v in os.environ.items() if k != "PHUAV_STOCK_NUMBA"}
     e.update(NUMBA_CACHE_DIR=str(tmp_path / name), **env)
     return subprocess.Popen([sys.executable, "-c", PROBE], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=e)  # fmt: skip
@@ -71,10 +80,10 @@ def _result(p):
 
 
 def test_the_linear_inliner_compiles_the_same_bits_as_numbas_own(tmp_path):
-    linear, stock = _probe(tmp_path, "linear"), _probe(tmp_path, "stock", PHUAV_STOCK_INLINER="1")
+    linear, stock = _probe(tmp_path, "linear"), _probe(tmp_path, "stock", PHUAV_STOCK_NUMBA="1")
     (on, n_on, linear), (off, n_off, stock) = _result(linear), _result(stock)  # both at once
     assert off == "False" and n_off == "0"  # the reference really is numba's own path
-    if jit.LINEAR_INLINER:  # this numba is the one it was written for: it is in use
+    if jit.LINEAR_INLINER and jit.FAST_FLAGS:  # this numba is the one they were written for
         assert on == "True" and int(n_on) > 0  # and it reused what it memoised
     assert len(linear) == len(stock) > 0
     assert linear == stock
@@ -97,3 +106,76 @@ def test_a_users_inlined_function_keeps_numbas_own_path():
     from phuav.control.ebpbc import _ebpbc_wrench_into
 
     assert jit._phuav_owns(_ebpbc_wrench_into.py_func)
+
+
+# -- the compiler flags, read in one step
+
+_BOOLS = sorted(k for k, o in Flags.options.items() if isinstance(o.default, bool))
+_SET = {
+    **{k: st.booleans() for k in _BOOLS},
+    "error_model": st.sampled_from(["python", "numpy"]),
+    "fastmath": st.sampled_from([True, False, {"contract"}, {"nnan", "ninf"}]),
+    "inline": st.sampled_from(["always", "never"]),
+}
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.fixed_dictionaries({}, optional=_SET), st.booleans())
+def test_the_flags_read_in_one_step_are_numbas_own(chosen, copied):
+    f = Flags()
+    for k, v in chosen.items():
+        setattr(f, k, v)
+    if copied:  # as numba's compiler copies them
+        f = f.copy()
+    if not jit.FAST_FLAGS:
+        pytest.skip("numba is not the version the one-step read was written for")
+    stock = TargetConfig.values.stock
+    fast, ref = f.values(), stock(f)
+    assert list(fast.items()) == list(ref.items())  # same keys, order and values
+    assert all(fast[k] is ref[k] for k in ref)  # the very objects
+    assert hash(f) == hash(tuple(sorted(ref))) and f == f.copy()
+
+
+def test_flags_holding_something_else_get_numbas_own_answer():
+    if not jit.FAST_FLAGS:
+        pytest.skip("numba is not the version the one-step read was written for")
+    f = Flags()
+    f.nrt = True
+    f._values["not_an_option"] = 1  # no property wrote this: numba's method ignores it
+    assert f.values() == TargetConfig.values.stock(f) and "not_an_option" not in f.values()
+
+
+# -- the collector while phuav compiles
+
+
+def test_compiling_collects_less_often_and_gives_the_thresholds_back():
+    before = gc.get_threshold()
+    try:
+        gc.set_threshold(700, 10, 10)
+        with jit.compiling():
+            assert gc.get_threshold() == (jit.COMPILE_GC_THRESHOLD, 10, 10)
+            with jit.compiling():  # nested: the outer one gives them back
+                pass
+            assert gc.get_threshold() == (jit.COMPILE_GC_THRESHOLD, 10, 10)
+        assert gc.get_threshold() == (700, 10, 10)
+        gc.set_threshold(0)  # the caller turned the collector off: it stays off
+        with jit.compiling():
+            assert gc.get_threshold()[0] == 0
+        assert gc.get_threshold()[0] == 0
+        gc.set_threshold(50_000, 5, 5)  # a caller's higher threshold is kept
+        with jit.compiling():
+            assert gc.get_threshold() == (50_000, 5, 5)
+        with pytest.raises(RuntimeError), jit.compiling():  # a failed compile gives them back
+            raise RuntimeError("typing failed")
+        assert gc.get_threshold() == (50_000, 5, 5)
+    finally:
+        gc.set_threshold(*before)
+
+
+def test_compiling_silences_numbas_first_class_function_warning_only():
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        with jit.compiling():
+            warnings.warn("First-class function type feature is experimental", stacklevel=1)
+            warnings.warn("something else", stacklevel=1)
+    assert [str(w.message) for w in seen] == ["something else"]

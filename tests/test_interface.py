@@ -108,6 +108,7 @@ NOT_OFFSETS = {
     "_ENDLESS",  # a Session's horizon in ticks (none)
     "_VEHICLE_KEY",  # the spawn key of a vehicle's random streams
     "MAX_ATTEMPTS",  # a sweep run's tries when its worker dies
+    "COMPILE_GC_THRESHOLD",  # the garbage collector while phuav compiles
 }  # fmt: skip
 
 

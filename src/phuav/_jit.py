@@ -43,6 +43,7 @@ import ast
 import contextlib
 import copy
 import functools
+import gc
 import hashlib
 import importlib.machinery
 import importlib.util
@@ -181,7 +182,7 @@ if CACHE_DIR is not None:
 # tests/test_inliner.py compares the two.  Everything else numba compiles keeps
 # numba's own path, and so does everything if numba's code is not the text this
 # was written for (then the first compile is slower, nothing else), or if
-# PHUAV_STOCK_INLINER is set.
+# PHUAV_STOCK_NUMBA is set.
 
 _STOCK_COPY = """\
 def copy_ir(the_ir):
@@ -231,6 +232,11 @@ def _flag_values(flags) -> tuple:
     return tuple(sorted(v.items()))
 
 
+def _is_checked_text(fn, digest: str) -> bool:
+    """Is numba's ``fn`` the text phuav's change to it was written for (sha256[:16])?"""
+    return hashlib.sha256(inspect.getsource(fn).encode()).hexdigest()[:16] == digest
+
+
 def _indented(text: str, source: str) -> str:
     """``text`` (dedented lines) at the indentation its first line has in ``source``."""
     first = text.splitlines()[0]
@@ -242,16 +248,14 @@ def _indented(text: str, source: str) -> str:
 
 def _linear_inliner() -> bool:
     """Install the three methods (see above); True if they are in use."""
-    if os.environ.get("PHUAV_STOCK_INLINER"):
+    if os.environ.get("PHUAV_STOCK_NUMBA"):
         return False
     try:
         from numba.core import inline_closurecall as ic
 
         worker = ic.InlineWorker
-        for name, digest in _STOCK_SOURCES.items():
-            text = inspect.getsource(getattr(worker, name))
-            if hashlib.sha256(text.encode()).hexdigest()[:16] != digest:
-                return False
+        if not all(_is_checked_text(getattr(worker, k), d) for k, d in _STOCK_SOURCES.items()):
+            return False
         lines, first = inspect.getsourcelines(worker.inline_ir)
         src = textwrap.dedent("".join(lines))
         stock = _indented(_STOCK_COPY, src)
@@ -313,6 +317,54 @@ def _linear_inliner() -> bool:
 LINEAR_INLINER = _linear_inliner()
 
 
+# -- numba's compiler flags, read in one step ------------------------------------------
+#
+# numba's overload templates key their cache of implementations by the compiler
+# flags in force, and so compare and hash a ``Flags`` object at every resolution of
+# an overloaded call: ~280 000 times in the first compile of the paper's loop.  Each
+# builds the dict of all 22 options, one Python property call per option, which
+# was an eighth of that compile (5 s).  The dict is the options' defaults updated
+# by the options set on the object (what each property returns), so it is built
+# here in one step, with the same keys in the same order and the same values;
+# should the object hold anything else, numba's own method answers.  Installed only
+# if numba's method and the properties are the text this was written for (numba
+# 0.68.1), and not if PHUAV_STOCK_NUMBA is set.
+
+_STOCK_FLAG_SOURCES = {"values": "12a29dc810f6a91b", "__init__": "f2ff91c25728a971"}
+
+
+def _fast_flag_values() -> bool:
+    """Install the one-step ``TargetConfig.values`` (see above); True if it is in use."""
+    if os.environ.get("PHUAV_STOCK_NUMBA"):
+        return False
+    try:
+        from numba.core import targetconfig as tc
+
+        checked = {"values": tc.TargetConfig.values, "__init__": tc._MetaTargetConfig.__init__}
+        if not all(_is_checked_text(f, _STOCK_FLAG_SOURCES[k]) for k, f in checked.items()):
+            return False
+    except Exception:  # pragma: no cover - numba's code is not what this was written for
+        return False
+    stock = tc.TargetConfig.values
+    defaults: dict = {}  # class -> its options' defaults, in the options' order
+
+    def values(self):
+        d = defaults.get(type(self))
+        if d is None:
+            d = defaults[type(self)] = {k: o.default for k, o in type(self).options.items()}
+        v = self._values
+        return {**d, **v} if v.keys() <= d.keys() else stock(self)
+
+    values.__doc__ = stock.__doc__
+    values.stock = stock  # for the test that compares the two
+    tc.TargetConfig.values = values
+    return True
+
+
+#: True when numba's compiler flags are read by the one-step method above.
+FAST_FLAGS = _fast_flag_values()
+
+
 def cache_state() -> tuple[str | None, int]:
     """(the numba cache folder in use, how many compiled kernels it holds)."""
     d = CACHE_DIR or numba.config.CACHE_DIR or None
@@ -334,14 +386,48 @@ _D4 = np.empty(4)
 _D6 = np.empty(6)
 
 
+#: The youngest generation's collection threshold while phuav compiles (see
+#: :func:`compiling`); Python's default is 700.
+COMPILE_GC_THRESHOLD = 20_000
+_gc_lock = threading.Lock()
+_gc_depth = [0, None]  # compiles under way in this process, the thresholds before the first
+
+
 @contextlib.contextmanager
-def quiet_first_class_functions():
-    """Silence numba's "first-class function type feature is experimental"
-    warning while phuav types or compiles controller function pointers (a
-    filter set at import would be lost inside a caller's catch_warnings)."""
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="First-class function type feature")
-        yield
+def compiling():
+    """The context of every compile phuav starts (its loop, a controller's
+    functions, a batched gufunc).
+
+    It silences numba's "first-class function type feature is experimental"
+    warning (a filter set at import would be lost inside a caller's
+    catch_warnings).  And it lets Python's cyclic garbage collector run less
+    often: numba's compiler makes millions of short-lived objects, so with the
+    default threshold (a collection of the youngest generation every 700
+    allocations) the collector ran ~3000 times and scanned the whole heap 21
+    times in the first compile of the paper's loop, 7 s of it.  With
+    :data:`COMPILE_GC_THRESHOLD` it runs ~100 times and scans the heap once
+    or not at all, ~2 s, for ~60 MB more memory at the peak.  The thresholds
+    are the caller's again when the last compile under way ends; a collector
+    the caller turned off stays off.
+    """
+    with _gc_lock:
+        if _gc_depth[0] == 0:
+            old = gc.get_threshold()
+            _gc_depth[1] = old
+            if old[0] > 0 and old[0] < COMPILE_GC_THRESHOLD:  # 0: the caller turned it off
+                gc.set_threshold(COMPILE_GC_THRESHOLD, *old[1:])
+        _gc_depth[0] += 1
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="First-class function type feature")
+            yield
+    finally:
+        with _gc_lock:
+            _gc_depth[0] -= 1
+            if _gc_depth[0] == 0:
+                if gc.get_threshold()[0] == COMPILE_GC_THRESHOLD:  # not changed meanwhile
+                    gc.set_threshold(*_gc_depth[1])
+                _gc_depth[1] = None
 
 
 #: Options of a core that only compiled code calls: no CPython wrapper (the
@@ -390,13 +476,9 @@ class LazyGUFunc:
             with self._lock:
                 g = self._gufunc
                 if g is None:
-                    g = guvectorize(
-                        self._types,
-                        self._layout,
-                        cache=True,
-                        nopython=True,
-                        fastmath=JIT["fastmath"],
-                    )(self._fn)
+                    opts = dict(cache=True, nopython=True, fastmath=JIT["fastmath"])
+                    with compiling():
+                        g = guvectorize(self._types, self._layout, **opts)(self._fn)
                     self._gufunc = g
         return g
 

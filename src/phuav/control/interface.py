@@ -68,7 +68,7 @@ from numba import from_dtype, njit, types
 from numba.core.errors import NumbaExperimentalFeatureWarning
 from numba.extending import NativeValue, models, overload, register_model, typeof_impl, unbox
 
-from phuav._jit import JIT, inline_core, local, quiet_first_class_functions
+from phuav._jit import JIT, compiling, inline_core, local
 
 __all__ = [
     "CONTROLLER_INPUT",
@@ -138,7 +138,7 @@ def _compile(fn, sig, role):
     out = _COMPILED.get(key)
     if out is None:
         try:
-            with quiet_first_class_functions():
+            with compiling():
                 out = njit(sig, **JIT)(fn)
         except Exception as e:  # numba's typing errors are long: keep the first lines
             first = str(e).strip().splitlines()
@@ -319,7 +319,7 @@ _ZERO = None
 def _defaults():
     global _KEEP_STATE, _ZERO
     if _KEEP_STATE is None:
-        with quiet_first_class_functions():
+        with compiling():
             _KEEP_STATE = njit(UPDATE_SIG, **JIT)(_keep_state)
             _ZERO = njit(ENERGY_SIG, **JIT)(_zero_energy)
     return _KEEP_STATE, _ZERO
@@ -367,7 +367,7 @@ def _address_of(dispatcher):
     from numba.core.types.function_type import CompileResultWAP
 
     (sig,) = dispatcher.signatures
-    with quiet_first_class_functions():
+    with compiling():
         return CompileResultWAP(dispatcher.overloads[sig])
 
 

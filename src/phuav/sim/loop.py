@@ -41,7 +41,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from phuav._jit import JIT, borrow, core, inline_core, local, quiet_first_class_functions
+from phuav._jit import JIT, borrow, compiling, core, inline_core, local
 from phuav._layout import Layout
 from phuav.control.interface import Inline, potential_of, update_of, wrench_of
 from phuav.lie.se3 import _mul4_into
@@ -582,7 +582,7 @@ class Bound:
         if entry is None:
             import numba
 
-            with quiet_first_class_functions():
+            with compiling():
                 entry = self.dispatcher.compile(tuple(numba.typeof(a) for a in args))
             self.entries[key] = entry
         return entry(*args)
