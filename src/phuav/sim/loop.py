@@ -403,7 +403,15 @@ def _write_log(slot, v, lg, Hp, i):
     v.S[S.log_k] = slot
 
 
-@core
+# _tick_end and _run_vehicle are inlined into their callers (and return once, at
+# their end: numba's IR inliner has miscompiled inlined code, benchmarks/RESULTS.md).
+# As calls, each was compiled by LLVM three times over: as itself, and again, linked
+# in, as part of each function up the chain to the driver (_tick_end in _run_vehicle
+# and in _run_block).  Inlined, the first compile of the paper's loop is ~4 s
+# shorter, and a tick no longer passes the vehicle's views down one more call
+# (benchmarks/RESULTS.md, 2026-12-24).  _tick_begin and _tick_law stay calls: inlined
+# as well they gained nothing more, and both at once miscompiled before.
+@inline_core
 def _tick_end(k, i, status, v, q, fns, gp, nz, lg):
     """Last part of tick k of vehicle i (``status`` before the tick); returns
     its status after the tick."""
@@ -475,18 +483,20 @@ def _tick_end(k, i, status, v, q, fns, gp, nz, lg):
     slot = _log_slot(k, last, gp)
     if slot >= 0:
         _write_log(slot, v, lg, Hp, i)
+    st = status
     if last:
         S_[S.stop] = k
-        return status
-    law = Law(fns, q.p, v.x, v.inp[1], gp[G.stage] > 0.5, ideal, energy)
-    st = K._advance_one(
-        Body(v.H, v.P, wr, v.acc), Plant(q.veh, q.rot, q.env), Drive(held, wcmd), law, gp[G.h],
-        int(gp[G.nsub]), v.contact, v.wk,
-    )  # fmt: skip
-    if st != K.ST_OK:
-        S_[S.fail] = t + dt_c
-    if gp[G.nz_gust] >= 0:
-        _gust_advance(S_[S.gust : S.gust + 3], gp[G.gust_a], gp[G.gust_b], nz[int(gp[G.nz_gust])])
+    else:
+        law = Law(fns, q.p, v.x, v.inp[1], gp[G.stage] > 0.5, ideal, energy)
+        st = K._advance_one(
+            Body(v.H, v.P, wr, v.acc), Plant(q.veh, q.rot, q.env), Drive(held, wcmd), law,
+            gp[G.h], int(gp[G.nsub]), v.contact, v.wk,
+        )  # fmt: skip
+        if st != K.ST_OK:
+            S_[S.fail] = t + dt_c
+        if gp[G.nz_gust] >= 0:
+            gust = S_[S.gust : S.gust + 3]
+            _gust_advance(gust, gp[G.gust_a], gp[G.gust_b], nz[int(gp[G.nz_gust])])
     return st
 
 
@@ -495,7 +505,7 @@ def _borrow_logs(lg):
     return Logs(borrow(lg.LG), borrow(lg.LR), borrow(lg.LX))
 
 
-@core
+@inline_core
 def _run_vehicle(i, k0, k1, refs, noise, bt, pr, fns, gp, lg):
     """Ticks k0 .. k1 − 1 of vehicle i with its compiled controller; returns its status."""
     # the batch-wide arrays, borrowed for the block: the per-tick views of them
@@ -655,7 +665,7 @@ def _end(k, b, noise, bt, pr, fns, gp, lg):
 # cores are the ones above, called in the same order tick by tick.
 
 
-@core
+@inline_core
 def _session_vehicle(i, k0, k1, refs, noise, bt, pr, fns, gp, lg):
     """The law and end of ticks k0 .. k1 − 1 of vehicle i, each followed by
     the begin of the next tick; ``noise`` holds the rows of ticks k0 .. k1.
