@@ -403,14 +403,15 @@ def _write_log(slot, v, lg, Hp, i):
     v.S[S.log_k] = slot
 
 
-# _tick_end and _run_vehicle are inlined into their callers (and return once, at
-# their end: numba's IR inliner has miscompiled inlined code, benchmarks/RESULTS.md).
-# As calls, each was compiled by LLVM three times over: as itself, and again, linked
-# in, as part of each function up the chain to the driver (_tick_end in _run_vehicle
-# and in _run_block).  Inlined, the first compile of the paper's loop is ~4 s
-# shorter, and a tick no longer passes the vehicle's views down one more call
-# (benchmarks/RESULTS.md, 2026-12-24).  _tick_begin and _tick_law stay calls: inlined
-# as well they gained nothing more, and both at once miscompiled before.
+# _tick_end and _run_vehicle (and the session's _session_vehicle) are inlined into
+# their callers, and return once, at their end (numba's IR inliner has miscompiled
+# inlined code: benchmarks/RESULTS.md).  As calls, each was compiled by LLVM over
+# again: as itself, and, linked in, as part of each function up the chain to the
+# driver (_tick_end in _run_vehicle and in _run_block).  Inlined, the first compile
+# of the paper's loop is ~4 s shorter, and a tick no longer passes the vehicle's
+# views down one more call (benchmarks/RESULTS.md, 2026-12-24).  _tick_begin and
+# _tick_law stay calls: inlined as well they gained nothing more, and both at once
+# miscompiled before.
 @inline_core
 def _tick_end(k, i, status, v, q, fns, gp, nz, lg):
     """Last part of tick k of vehicle i (``status`` before the tick); returns
