@@ -59,7 +59,7 @@ for k in range(8):
     rec[0]["H"], rec[0]["T"], rec[0]["H_ref"] = H[k], T[k], H_D[k]
     d = stage(fns, rec[0], spec.params, spec.x0, W)
     out.append(np.r_[W, d])
-print(jit.LINEAR_INLINER and jit.FAST_FLAGS, jit.UNTYPED_REUSED["n"])
+print(jit.LINEAR_INLINER, jit.FAST_FLAGS, jit.UNTYPED_REUSED["n"])
 print(np.concatenate([np.ravel(o) for o in out]).tobytes().hex())
 """
 
@@ -75,16 +75,18 @@ def _probe(tmp_path, name, **env):
 def _result(p):
     out, err = p.communicate(timeout=600)
     assert p.returncode == 0, err
-    flag, n, bits = out.split()
-    return flag, n, bits
+    linear, flags, n, bits = out.split()
+    return linear, flags, n, bits
 
 
 def test_the_linear_inliner_compiles_the_same_bits_as_numbas_own(tmp_path):
     linear, stock = _probe(tmp_path, "linear"), _probe(tmp_path, "stock", PHUAV_STOCK_NUMBA="1")
-    (on, n_on, linear), (off, n_off, stock) = _result(linear), _result(stock)  # both at once
-    assert off == "False" and n_off == "0"  # the reference really is numba's own path
-    if jit.LINEAR_INLINER and jit.FAST_FLAGS:  # this numba is the one they were written for
+    (on, fast, n_on, linear), (off, slow, n_off, stock) = _result(linear), _result(stock)
+    assert off == slow == "False" and n_off == "0"  # the reference really is numba's own path
+    if jit.LINEAR_INLINER:  # this numba is the one the inliner was written for: it is in use
         assert on == "True" and int(n_on) > 0  # and it reused what it memoised
+    if jit.FAST_FLAGS:  # and the one-step flags too
+        assert fast == "True"
     assert len(linear) == len(stock) > 0
     assert linear == stock
 
@@ -133,7 +135,12 @@ def test_the_flags_read_in_one_step_are_numbas_own(chosen, copied):
     fast, ref = f.values(), stock(f)
     assert list(fast.items()) == list(ref.items())  # same keys, order and values
     assert all(fast[k] is ref[k] for k in ref)  # the very objects
-    assert hash(f) == hash(tuple(sorted(ref))) and f == f.copy()
+    g = Flags()  # built the other way round: equal as numba's own method says
+    for k, v in reversed(chosen.items()):
+        setattr(g, k, v)
+    assert (f == g) == (stock(f) == stock(g)) and hash(f) == hash(g)
+    g.nrt = not f.nrt  # and one option apart: unequal
+    assert f != g and stock(f) != stock(g)
 
 
 def test_flags_holding_something_else_get_numbas_own_answer():
@@ -165,9 +172,14 @@ def test_compiling_collects_less_often_and_gives_the_thresholds_back():
         gc.set_threshold(50_000, 5, 5)  # a caller's higher threshold is kept
         with jit.compiling():
             assert gc.get_threshold() == (50_000, 5, 5)
+        gc.set_threshold(700, 10, 10)
         with pytest.raises(RuntimeError), jit.compiling():  # a failed compile gives them back
+            assert gc.get_threshold()[0] == jit.COMPILE_GC_THRESHOLD
             raise RuntimeError("typing failed")
-        assert gc.get_threshold() == (50_000, 5, 5)
+        assert gc.get_threshold() == (700, 10, 10)
+        with jit.compiling():  # the caller's own change during a compile is kept
+            gc.set_threshold(jit.COMPILE_GC_THRESHOLD, 3, 3)
+        assert gc.get_threshold() == (jit.COMPILE_GC_THRESHOLD, 3, 3)
     finally:
         gc.set_threshold(*before)
 

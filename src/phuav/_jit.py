@@ -254,6 +254,8 @@ def _linear_inliner() -> bool:
         from numba.core import inline_closurecall as ic
 
         worker = ic.InlineWorker
+        if getattr(worker.inline_function, "stock", None) is not None:
+            return True  # installed already (this module was reloaded)
         if not all(_is_checked_text(getattr(worker, k), d) for k, d in _STOCK_SOURCES.items()):
             return False
         lines, first = inspect.getsourcelines(worker.inline_ir)
@@ -306,6 +308,7 @@ def _linear_inliner() -> bool:
         return self.inline_ir(caller_ir, block, i, callee_ir, (), arg_typs=arg_typs)
 
     inline_function.__doc__ = stock_inline_function.__doc__
+    inline_function.stock = stock_inline_function
     run_untyped_passes.__doc__ = stock_untyped.__doc__
     worker.inline_ir = linear_inline_ir
     worker.inline_function = inline_function
@@ -340,6 +343,8 @@ def _fast_flag_values() -> bool:
     try:
         from numba.core import targetconfig as tc
 
+        if getattr(tc.TargetConfig.values, "stock", None) is not None:
+            return True  # installed already (this module was reloaded)
         checked = {"values": tc.TargetConfig.values, "__init__": tc._MetaTargetConfig.__init__}
         if not all(_is_checked_text(f, _STOCK_FLAG_SOURCES[k]) for k, f in checked.items()):
             return False
@@ -390,7 +395,8 @@ _D6 = np.empty(6)
 #: :func:`compiling`); Python's default is 700.
 COMPILE_GC_THRESHOLD = 20_000
 _gc_lock = threading.Lock()
-_gc_depth = [0, None]  # compiles under way in this process, the thresholds before the first
+#: compiles under way in this process; the thresholds before the first, and while they run
+_gc_depth = [0, None, None]
 
 
 @contextlib.contextmanager
@@ -416,6 +422,7 @@ def compiling():
             _gc_depth[1] = old
             if old[0] > 0 and old[0] < COMPILE_GC_THRESHOLD:  # 0: the caller turned it off
                 gc.set_threshold(COMPILE_GC_THRESHOLD, *old[1:])
+            _gc_depth[2] = gc.get_threshold()
         _gc_depth[0] += 1
     try:
         with warnings.catch_warnings():
@@ -425,9 +432,9 @@ def compiling():
         with _gc_lock:
             _gc_depth[0] -= 1
             if _gc_depth[0] == 0:
-                if gc.get_threshold()[0] == COMPILE_GC_THRESHOLD:  # not changed meanwhile
+                if gc.get_threshold() == _gc_depth[2]:  # not changed meanwhile
                     gc.set_threshold(*_gc_depth[1])
-                _gc_depth[1] = None
+                _gc_depth[1] = _gc_depth[2] = None
 
 
 #: Options of a core that only compiled code calls: no CPython wrapper (the
