@@ -394,15 +394,44 @@ _D6 = np.empty(6)
 #: The youngest generation's collection threshold while phuav compiles (see
 #: :func:`compiling`); Python's default is 700.
 COMPILE_GC_THRESHOLD = 20_000
-_gc_lock = threading.Lock()
-#: compiles under way in this process; the thresholds before the first, and while they run
-_gc_depth = [0, None, None]
+
+
+class _FewerCollections:
+    """The collector's thresholds while compiles are under way in this process
+    (see :func:`compiling`): raised when the first starts, given back when the
+    last ends, unless someone changed them meanwhile."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.depth = 0  # compiles under way
+        self.before = self.during = None  # the thresholds before the first, and as set
+
+    def __enter__(self):
+        with self.lock:
+            if self.depth == 0:
+                self.before = old = gc.get_threshold()
+                if 0 < old[0] < COMPILE_GC_THRESHOLD:  # 0: the caller turned it off
+                    gc.set_threshold(COMPILE_GC_THRESHOLD, *old[1:])
+                self.during = gc.get_threshold()
+            self.depth += 1
+
+    def __exit__(self, *exc):
+        with self.lock:
+            self.depth -= 1
+            if self.depth == 0:
+                if gc.get_threshold() == self.during:  # not changed meanwhile
+                    gc.set_threshold(*self.before)
+                self.before = self.during = None
+
+
+_FEWER_COLLECTIONS = _FewerCollections()
 
 
 @contextlib.contextmanager
 def compiling():
     """The context of every compile phuav starts (its loop, a controller's
-    functions, a batched gufunc).
+    functions, a batched gufunc) and of its typing of controller function
+    pointers.
 
     It silences numba's "first-class function type feature is experimental"
     warning (a filter set at import would be lost inside a caller's
@@ -416,25 +445,9 @@ def compiling():
     are the caller's again when the last compile under way ends; a collector
     the caller turned off stays off.
     """
-    with _gc_lock:
-        if _gc_depth[0] == 0:
-            old = gc.get_threshold()
-            _gc_depth[1] = old
-            if old[0] > 0 and old[0] < COMPILE_GC_THRESHOLD:  # 0: the caller turned it off
-                gc.set_threshold(COMPILE_GC_THRESHOLD, *old[1:])
-            _gc_depth[2] = gc.get_threshold()
-        _gc_depth[0] += 1
-    try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="First-class function type feature")
-            yield
-    finally:
-        with _gc_lock:
-            _gc_depth[0] -= 1
-            if _gc_depth[0] == 0:
-                if gc.get_threshold() == _gc_depth[2]:  # not changed meanwhile
-                    gc.set_threshold(*_gc_depth[1])
-                _gc_depth[1] = _gc_depth[2] = None
+    with _FEWER_COLLECTIONS, warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="First-class function type feature")
+        yield
 
 
 #: Options of a core that only compiled code calls: no CPython wrapper (the
