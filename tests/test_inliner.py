@@ -1,7 +1,8 @@
 """phuav's changes to numba's compiler (``phuav._jit``) compile what numba's own
 compiler compiles: the linear IR inliner ("numba's IR inliner, made linear"), the
-one-step read of the compiler flags, and the garbage collector's threshold while
-phuav compiles.
+one-step read of the compiler flags, the array operators' answer for scalars, the
+typing of phuav's inlined overloads without a compile of their own, and the
+garbage collector's threshold while phuav compiles.
 
 The reference is numba's stock compiler itself (``PHUAV_STOCK_NUMBA=1``), in
 a process of its own with its own cache: the EB-PBC's batched wrench, potential
@@ -21,11 +22,14 @@ import subprocess
 import sys
 import warnings
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
+from numba.core import types as nbt
 from numba.core.compiler import Flags
+from numba.core.registry import cpu_target
 from numba.core.targetconfig import TargetConfig
 
 import phuav._jit as jit
@@ -59,7 +63,8 @@ for k in range(8):
     rec[0]["H"], rec[0]["T"], rec[0]["H_ref"] = H[k], T[k], H_D[k]
     d = stage(fns, rec[0], spec.params, spec.x0, W)
     out.append(np.r_[W, d])
-print(jit.LINEAR_INLINER, jit.FAST_FLAGS, jit.UNTYPED_REUSED["n"])
+print(jit.LINEAR_INLINER, jit.FAST_FLAGS, jit.SCALAR_OPERATORS, jit.TYPED_ONLY_OVERLOADS,
+      jit.UNTYPED_REUSED["n"])
 print(np.concatenate([np.ravel(o) for o in out]).tobytes().hex())
 """
 
@@ -75,18 +80,19 @@ def _probe(tmp_path, name, **env):
 def _result(p):
     out, err = p.communicate(timeout=600)
     assert p.returncode == 0, err
-    linear, flags, n, bits = out.split()
-    return linear, flags, n, bits
+    linear, *others, n, bits = out.split()
+    return linear, tuple(others), n, bits
 
 
 def test_the_linear_inliner_compiles_the_same_bits_as_numbas_own(tmp_path):
     linear, stock = _probe(tmp_path, "linear"), _probe(tmp_path, "stock", PHUAV_STOCK_NUMBA="1")
     (on, fast, n_on, linear), (off, slow, n_off, stock) = _result(linear), _result(stock)
-    assert off == slow == "False" and n_off == "0"  # the reference really is numba's own path
+    assert off == "False" and slow == ("False",) * 3 and n_off == "0"  # numba's own path
     if jit.LINEAR_INLINER:  # this numba is the one the inliner was written for: it is in use
         assert on == "True" and int(n_on) > 0  # and it reused what it memoised
-    if jit.FAST_FLAGS:  # and the one-step flags too
-        assert fast == "True"
+    for used, there in zip((jit.FAST_FLAGS, jit.SCALAR_OPERATORS, jit.TYPED_ONLY_OVERLOADS), fast):
+        if used:  # and each of the other changes
+            assert there == "True"
     assert len(linear) == len(stock) > 0
     assert linear == stock
 
@@ -191,3 +197,130 @@ def test_compiling_silences_numbas_first_class_function_warning_only():
             warnings.warn("First-class function type feature is experimental", stacklevel=1)
             warnings.warn("something else", stacklevel=1)
     assert [str(w.message) for w in seen] == ["something else"]
+
+
+# -- numba's array operators, declined at once for scalars
+
+_SCALARS = [
+    *(nbt.int64, nbt.int8, nbt.uint64, nbt.intp, nbt.boolean, nbt.none),
+    *(nbt.float64, nbt.float32, nbt.complex128, nbt.UniTuple(nbt.float64, 3)),
+]
+_ARRAYS = [
+    *(nbt.float64[:], nbt.float64[:, ::1], nbt.int64[:], nbt.boolean[:]),
+    *(nbt.Array(nbt.float32, 2, "A"), nbt.Array(nbt.float64, 1, "C", readonly=True)),
+]
+_ARGS = st.sampled_from(_SCALARS + _ARRAYS).flatmap(
+    lambda t: st.sampled_from([t, nbt.Optional(t)] if t is not nbt.none else [t])
+)
+
+
+def _operator_templates():
+    from numba.core.typing import npydecl
+
+    return [t for t in npydecl.NumpyRulesArrayOperator.__subclasses__()
+            if t.__name__.startswith("NumpyRulesArrayOperator_")]  # fmt: skip
+
+
+def _answer(template, args):
+    """(signature or None, or the numba error's class) of ``template`` for ``args``."""
+    from numba.core.errors import NumbaError
+
+    try:
+        return template.generic(template(cpu_target.typing_context), args, {})
+    except NumbaError as e:
+        return type(e)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 17), st.tuples(_ARGS, _ARGS))
+def test_an_array_operator_declines_scalars_as_numbas_own_method_does(which, args):
+    if not jit.SCALAR_OPERATORS:
+        pytest.skip("numba is not the version the scalar short cut was written for")
+    template = _operator_templates()[which]
+    fast = _answer(template, args)
+    stock = template.generic.stock
+    try:
+        ref = stock(template(cpu_target.typing_context), args, {})
+    except Exception as e:  # a numba error: numba records "no match" for it and goes on
+        from numba.core.errors import NumbaError
+
+        assert isinstance(e, NumbaError) and fast in (None, type(e))
+        return
+    assert fast == ref  # the same signature, or None for both
+
+
+def test_the_operator_templates_are_the_eighteen_binary_ones():
+    if not jit.SCALAR_OPERATORS:
+        pytest.skip("numba is not the version the scalar short cut was written for")
+    names = sorted(t.__name__ for t in _operator_templates())
+    assert len(names) == 18 and "NumpyRulesArrayOperator_add" in names
+
+
+def test_scalar_arithmetic_still_compiles_and_array_arithmetic_too():
+    @njit
+    def f(a, b, x):
+        return a * b + a / b - (a > b), x * a + x
+
+    s, v = f(3.0, 2, np.arange(3.0))
+    assert s == 3.0 * 2 + 1.5 - 1.0 and np.array_equal(v, np.arange(3.0) * 4.0)
+
+
+# -- phuav's inlined overloads, typed without compiling them
+
+
+def _ov_target_phuav(x):
+    return lambda x: 2.0 * x + 1.0
+
+
+def _ov_target_users(x):
+    return lambda x: 3.0 * x
+
+
+def _ov_target_wrong(x):
+    return lambda x: x + "a string"  # fails to type for a float
+
+
+_ov_target_phuav.__module__ = _ov_target_wrong.__module__ = "phuav.test_probe"
+
+
+def _overloaded(impl):
+    from numba.extending import overload
+
+    def target(x):
+        pass
+
+    overload(target, inline="always")(impl)
+    return target
+
+
+def _impl_dispatchers(fn):
+    ty = cpu_target.typing_context.resolve_value_type(fn)
+    return [d for t in ty.templates for d, _ in getattr(t, "_impl_cache", {}).values() if d]
+
+
+def test_phuavs_inlined_overload_is_typed_without_a_compile_of_its_own():
+    if not jit.TYPED_ONLY_OVERLOADS:
+        pytest.skip("numba is not the version the overload typing was written for")
+    mine, users = _overloaded(_ov_target_phuav), _overloaded(_ov_target_users)
+
+    @njit
+    def caller(x):
+        return mine(x) + users(x)
+
+    assert caller(2.0) == 5.0 + 6.0
+    (d_mine,), (d_users,) = _impl_dispatchers(mine), _impl_dispatchers(users)
+    assert not d_mine.overloads  # inlined, never compiled
+    assert d_users.overloads  # numba's own path compiles a user's, as it always has
+
+
+def test_phuavs_inlined_overload_that_does_not_type_is_still_a_typing_error():
+    from numba.core.errors import TypingError
+
+    wrong = _overloaded(_ov_target_wrong)
+
+    @njit
+    def caller(x):
+        return wrong(x)
+
+    with pytest.raises(TypingError):
+        caller(1.0)

@@ -370,6 +370,151 @@ def _fast_flag_values() -> bool:
 FAST_FLAGS = _fast_flag_values()
 
 
+# -- numba's array operators, declined at once for scalars -----------------------------
+#
+# numba types ``a * b`` by asking each template of ``operator.mul`` in turn, and
+# the first is NumPy's array operator: it matches the arguments against the
+# ufunc's loops (a scan of ``np.multiply.types`` with a cast check per entry) and
+# then declines unless an argument is an array.  For the loop's scalar arithmetic
+# that scan ran at every binary operator, once to type it and again to lower it:
+# 1.6 s of the first compile of the paper's loop.  The template's answer for
+# arguments none of which is an array (after numba strips ``Optional``, as the
+# template does) is None whatever the scan finds, so it is given at once; any
+# other arguments go to numba's own method.  (Where the scan would have raised a
+# numba typing error, numba records that this template did not match and goes on
+# to the next in both cases; only the text of an error that no template answers
+# differs.)  Installed only if numba's method is the text this was written for
+# (numba 0.68.1), and not if PHUAV_STOCK_NUMBA is set.
+
+_STOCK_OPERATOR_SOURCE = "4647f17d50ba1ade"
+
+
+def _scalar_operators_declined() -> bool:
+    """Install the array operators' answer for scalars (see above); True if in use."""
+    if os.environ.get("PHUAV_STOCK_NUMBA"):
+        return False
+    try:
+        from numba.core.typing import npydecl
+
+        template = npydecl.NumpyRulesArrayOperator
+        if getattr(template.generic, "stock", None) is not None:
+            return True  # installed already (this module was reloaded)
+        if not _is_checked_text(template.generic, _STOCK_OPERATOR_SOURCE):
+            return False
+    except Exception:  # pragma: no cover - numba's code is not what this was written for
+        return False
+    stock = template.generic
+    optional, arrays = nbtypes.Optional, nbtypes.ArrayCompatible
+
+    def generic(self, args, kws):
+        for a in args:
+            if isinstance(a.type if isinstance(a, optional) else a, arrays):
+                return stock(self, args, kws)
+        return None
+
+    generic.__doc__ = stock.__doc__
+    generic.stock = stock  # for the test that compares the two
+    template.generic = generic
+    return True
+
+
+#: True when numba's array-operator templates decline scalar arguments at once.
+SCALAR_OPERATORS = _scalar_operators_declined()
+
+
+# -- an inlined overload of phuav's typed without compiling it -------------------------
+#
+# To type a call of an ``inline="always"`` overload numba compiles the overload's
+# implementation in full, types, LLVM and machine code, twice asked for (once "to
+# make sure that it can be fully compiled" when the implementation is built, once
+# so that a ``literally`` in it, which would re-dispatch, is met early), then runs
+# the frontend and type inference on it again for the inliner, and never uses the
+# compiled code: the call is replaced by the typed IR.  For the paper's law,
+# inlined at every integrator stage (phuav.control.interface), that unused compile
+# was 1.5 s of the first compile of its loop.  For phuav's own overloads (module
+# ``phuav.*``; they use no ``literally``) the compile is left out and the arguments
+# are folded as the compile would have folded them; a typing error in the
+# implementation is then raised by the type inference that follows, and the
+# typing, the inlined IR and so the compiled loop are what they were.  Every other
+# overload keeps numba's path, and so does everything if numba's two methods are
+# not the text this was written for (numba 0.68.1) or if PHUAV_STOCK_NUMBA is set.
+
+_STOCK_OVERLOAD_SOURCES = {"_build_impl": "12c12b30a1b79938", "generic": "6c20b70f62c5793c"}
+
+#: method -> (numba's lines, the lines that replace them)
+_OVERLOAD_REWRITES = {
+    "_build_impl": (
+        """\
+disp_type.get_call_type(self.context, args, kws)
+""",
+        """\
+if not (self._inline.is_always_inline and _phuav_owns(self._overload_func)):
+    disp_type.get_call_type(self.context, args, kws)
+""",
+    ),
+    "generic": (
+        """\
+resolve = disp_type.dispatcher.get_call_template
+template, pysig, folded_args, kws = resolve(new_args, kws)
+""",
+        """\
+if self._inline.is_always_inline and _phuav_owns(self._overload_func):
+    pysig, folded_args = disp._compiler.fold_argument_types(new_args, kws)
+    kws = {}
+else:
+    resolve = disp_type.dispatcher.get_call_template
+    template, pysig, folded_args, kws = resolve(new_args, kws)
+""",
+    ),
+}
+
+
+def _rewritten(method, stock_lines: str, new_lines: str, namespace: dict):
+    """numba's ``method`` compiled with ``stock_lines`` (which must occur once, at
+    any indentation) replaced by ``new_lines``, in ``namespace``; line numbers as
+    in numba's file."""
+    lines, first = inspect.getsourcelines(method)
+    src = textwrap.dedent("".join(lines))
+    at = next(ln for ln in src.splitlines() if ln.strip() == stock_lines.splitlines()[0])
+    at = at[: len(at) - len(at.lstrip())]  # the stock lines' indentation
+    stock = textwrap.indent(stock_lines, at)
+    if src.count(stock) != 1:
+        raise ValueError(f"{method.__qualname__}: not the text this was written for")
+    tree = ast.parse(src.replace(stock, textwrap.indent(new_lines, at)))
+    ast.increment_lineno(tree, first - 1)
+    ns = dict(namespace, _phuav_owns=_phuav_owns)
+    exec(compile(tree, inspect.getsourcefile(method), "exec", dont_inherit=True), ns)
+    out = ns[method.__name__]
+    out.__doc__, out.__qualname__ = method.__doc__, method.__qualname__
+    out.stock = method
+    return out
+
+
+def _inlined_overloads_typed_only() -> bool:
+    """Install the overload typing above; True if it is in use."""
+    if os.environ.get("PHUAV_STOCK_NUMBA"):
+        return False
+    try:
+        from numba.core.typing import templates as tm
+
+        template = tm._OverloadFunctionTemplate
+        if getattr(template.generic, "stock", None) is not None:
+            return True  # installed already (this module was reloaded)
+        methods = {k: getattr(template, k) for k in _STOCK_OVERLOAD_SOURCES}
+        if not all(_is_checked_text(m, _STOCK_OVERLOAD_SOURCES[k]) for k, m in methods.items()):
+            return False
+        new = {k: _rewritten(m, *_OVERLOAD_REWRITES[k], vars(tm)) for k, m in methods.items()}
+    except Exception:  # pragma: no cover - numba's code is not what this was written for
+        return False
+    for k, m in new.items():
+        setattr(template, k, m)
+    return True
+
+
+#: True when phuav's inlined overloads are typed without a compile of their own.
+TYPED_ONLY_OVERLOADS = _inlined_overloads_typed_only()
+
+
 def cache_state() -> tuple[str | None, int]:
     """(the numba cache folder in use, how many compiled kernels it holds)."""
     d = CACHE_DIR or numba.config.CACHE_DIR or None

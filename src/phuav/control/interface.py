@@ -236,22 +236,6 @@ def dissipation_of(fns, inp, p, x):
     code only; inlined for an inlined set)."""
 
 
-def _only_inline_sets(expr, caller_info, callee_info):
-    """numba's inlining cost model for :func:`stage_wrench_of` and
-    :func:`dissipation_of`, the calls at every integrator stage: inline the call
-    (at the IR level) when its controller is an inlined set; a function-pointer
-    call stays a call.
-
-    The once-a-tick calls (:func:`wrench_of`, :func:`update_of`,
-    :func:`potential_of`) call the set's compiled functions, as a function
-    pointer would: once a tick the call costs nothing measurable, and each
-    inlined copy of the law costs seconds of first compile.  (IR-inlined into
-    the loop's tick, whose early return they follow, numba 0.68 also
-    miscompiled the run's bookkeeping: the vehicles' stop tick was lost, every
-    log row got the last time.)"""
-    return isinstance(caller_info.typemap[expr.args[0].name], InlineType)
-
-
 def _compiled(fns, role):
     """``role`` of the inlined set ``fns`` (an InlineType): its compiled function."""
     try:
@@ -263,11 +247,30 @@ def _compiled(fns, role):
         ) from None
 
 
-@overload(stage_wrench_of, inline=_only_inline_sets, jit_options=JIT)
-def _ov_stage_wrench(fns, inp, p, x, W):
+# The calls at every integrator stage (stage_wrench_of, dissipation_of) of an
+# inlined set are inlined at the IR level (the first overload of each, "always");
+# a function-pointer call stays a call (the second).  numba asks both and takes
+# the one that answers.  The once-a-tick calls (wrench_of, update_of,
+# potential_of) call the set's compiled functions, as a function pointer would:
+# once a tick the call costs nothing measurable, and each inlined copy of the law
+# costs seconds of first compile.  (IR-inlined into the loop's tick, whose early
+# return they follow, numba 0.68 also miscompiled the run's bookkeeping: the
+# vehicles' stop tick was lost, every log row got the last time.)  phuav._jit
+# types the "always" overloads without compiling them first (TYPED_ONLY_OVERLOADS).
+
+
+@overload(stage_wrench_of, inline="always", jit_options=JIT)
+def _ov_stage_wrench_inlined(fns, inp, p, x, W):
     if isinstance(fns, InlineType):
         f = _inlined(fns, "wrench")
         return lambda fns, inp, p, x, W: f(inp, p, x, W)
+    return None
+
+
+@overload(stage_wrench_of, jit_options=JIT)
+def _ov_stage_wrench(fns, inp, p, x, W):
+    if isinstance(fns, InlineType):
+        return None
     return lambda fns, inp, p, x, W: fns[0][0](inp, p, x, W)
 
 
@@ -295,11 +298,18 @@ def _ov_potential(fns, inp, p, x):
     return lambda fns, inp, p, x: fns[2][0](inp, p, x)
 
 
-@overload(dissipation_of, inline=_only_inline_sets, jit_options=JIT)
-def _ov_dissipation(fns, inp, p, x):
+@overload(dissipation_of, inline="always", jit_options=JIT)
+def _ov_dissipation_inlined(fns, inp, p, x):
     if isinstance(fns, InlineType):
         f = _inlined(fns, "dissipation")
         return lambda fns, inp, p, x: f(inp, p, x)
+    return None
+
+
+@overload(dissipation_of, jit_options=JIT)
+def _ov_dissipation(fns, inp, p, x):
+    if isinstance(fns, InlineType):
+        return None
     return lambda fns, inp, p, x: fns[2][1](inp, p, x)
 
 
