@@ -432,10 +432,11 @@ SCALAR_OPERATORS = _scalar_operators_declined()
 # compiled code: the call is replaced by the typed IR.  For the paper's law,
 # inlined at every integrator stage (phuav.control.interface), that unused compile
 # was 1.5 s of the first compile of its loop.  For phuav's own overloads (module
-# ``phuav.*``; they use no ``literally``) the compile is left out and the arguments
-# are folded as the compile would have folded them; a typing error in the
-# implementation is then raised by the type inference that follows, and the
-# typing, the inlined IR and so the compiled loop are what they were.  Every other
+# ``phuav.*``; they use no ``literally``, and one that did would fail to type, not
+# compile wrongly) the compile is left out and the arguments are folded as the
+# compile would have folded them; a typing error in the implementation is then
+# raised by the type inference that follows, and the typing, the inlined IR and
+# so the compiled loop are what they were.  Every other
 # overload keeps numba's path, and so does everything if numba's two methods are
 # not the text this was written for (numba 0.68.1) or if PHUAV_STOCK_NUMBA is set.
 
@@ -448,7 +449,7 @@ _OVERLOAD_REWRITES = {
 disp_type.get_call_type(self.context, args, kws)
 """,
         """\
-if not (self._inline.is_always_inline and _phuav_owns(self._overload_func)):
+if not (_phuav_owns(self._overload_func) and self._inline.is_always_inline):
     disp_type.get_call_type(self.context, args, kws)
 """,
     ),
@@ -458,7 +459,7 @@ resolve = disp_type.dispatcher.get_call_template
 template, pysig, folded_args, kws = resolve(new_args, kws)
 """,
         """\
-if self._inline.is_always_inline and _phuav_owns(self._overload_func):
+if _phuav_owns(self._overload_func) and self._inline.is_always_inline:
     pysig, folded_args = disp._compiler.fold_argument_types(new_args, kws)
     kws = {}
 else:
@@ -471,8 +472,8 @@ else:
 
 def _rewritten(method, stock_lines: str, new_lines: str, namespace: dict):
     """numba's ``method`` compiled with ``stock_lines`` (which must occur once, at
-    any indentation) replaced by ``new_lines``, in ``namespace``; line numbers as
-    in numba's file."""
+    any indentation) replaced by ``new_lines``, in ``namespace``; a traceback
+    names numba's file and, up to the replaced lines, its line numbers."""
     lines, first = inspect.getsourcelines(method)
     src = textwrap.dedent("".join(lines))
     at = next(ln for ln in src.splitlines() if ln.strip() == stock_lines.splitlines()[0])
