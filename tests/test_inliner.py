@@ -21,6 +21,7 @@ import os
 import subprocess
 import sys
 import warnings
+from collections import namedtuple
 
 import numpy as np
 import pytest
@@ -204,6 +205,9 @@ def test_compiling_silences_numbas_first_class_function_warning_only():
 _SCALARS = [
     *(nbt.int64, nbt.int8, nbt.uint64, nbt.intp, nbt.boolean, nbt.none),
     *(nbt.float64, nbt.float32, nbt.complex128, nbt.UniTuple(nbt.float64, 3)),
+    *(nbt.IntegerLiteral(3), nbt.NPDatetime("s"), nbt.NPTimedelta("s"), nbt.unicode_type),
+    *(nbt.Bytes(nbt.uint8, 1, "C"), nbt.NamedUniTuple(nbt.float64, 2, namedtuple("P", "x y"))),
+    nbt.Record.make_c_struct([("a", nbt.float64), ("b", nbt.int32)]),
 ]
 _ARRAYS = [
     *(nbt.float64[:], nbt.float64[:, ::1], nbt.int64[:], nbt.boolean[:]),
@@ -322,5 +326,5 @@ def test_phuavs_inlined_overload_that_does_not_type_is_still_a_typing_error():
     def caller(x):
         return wrong(x)
 
-    with pytest.raises(TypingError):
-        caller(1.0)
+    with pytest.raises(TypingError, match=r"(?s)_ov_target_wrong.*add\(float64, Literal\[str\]"):
+        caller(1.0)  # the implementation's own error, named, as numba's path gives it

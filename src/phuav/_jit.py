@@ -432,11 +432,12 @@ SCALAR_OPERATORS = _scalar_operators_declined()
 # compiled code: the call is replaced by the typed IR.  For the paper's law,
 # inlined at every integrator stage (phuav.control.interface), that unused compile
 # was 1.5 s of the first compile of its loop.  For phuav's own overloads (module
-# ``phuav.*``; they use no ``literally``, and one that did would fail to type, not
-# compile wrongly) the compile is left out and the arguments are folded as the
-# compile would have folded them; a typing error in the implementation is then
-# raised by the type inference that follows, and the typing, the inlined IR and
-# so the compiled loop are what they were.  Every other
+# ``phuav.*``; they use no ``literally``, which numba's own path does not take in
+# an always-inlined overload either: one that did would fail to compile, with an
+# internal error here, not compile wrongly) the compile is left out and the
+# arguments are folded as the compile would have folded them; a typing error in
+# the implementation is then raised by the type inference that follows, and the
+# typing, the inlined IR and so the compiled loop are what they were.  Every other
 # overload keeps numba's path, and so does everything if numba's two methods are
 # not the text this was written for (numba 0.68.1) or if PHUAV_STOCK_NUMBA is set.
 
