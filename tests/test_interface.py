@@ -109,6 +109,9 @@ NOT_OFFSETS = {
     "_VEHICLE_KEY",  # the spawn key of a vehicle's random streams
     "MAX_ATTEMPTS",  # a sweep run's tries when its worker dies
     "COMPILE_GC_THRESHOLD",  # the garbage collector while phuav compiles
+    "_SS_INIT_A", "_SS_MULT_A", "_SS_INIT_B", "_SS_MULT_B",  # numpy's SeedSequence hash
+    "_SS_MIX_L", "_SS_MIX_R", "_M32",  # (simulator._seed_states)
+    "_CHUNK",  # vehicles whose random streams are made together
 }  # fmt: skip
 
 

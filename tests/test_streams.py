@@ -16,6 +16,8 @@ import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import phuav
 from phuav.app.schema import build
@@ -126,3 +128,39 @@ def test_a_bad_seed_is_one_clear_line(seed, n):
         sim, _, _ = build(sc)
     with pytest.raises(ValueError, match=r"seed must be a whole number >= 0 or one per vehicle"):
         Simulator(sim.vehicle, sim.controller, n=n, seed=seed)
+
+
+# -- the generators made many at once are numpy's own, one by one
+
+
+def _same(g, h, draws=6):
+    assert g.bit_generator.state == h.bit_generator.state
+    assert np.array_equal(g.standard_normal(draws), h.standard_normal(draws))
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(st.tuples(st.integers(0, 2**130), st.integers(0, 2**40)), min_size=1, max_size=12),
+    st.integers(0, 3),
+)
+def test_streams_made_at_once_are_numpys_seed_sequences(seeds, j):
+    """The vectorised SeedSequence (``simulator._streams_of``) against numpy's
+    ``SeedSequence(seed, spawn_key=...)``, seeds and indices of one and more
+    32-bit words mixed in one call."""
+    from phuav.sim.simulator import _streams_of, vehicle_stream
+
+    for (s, k), g in zip(seeds, _streams_of(seeds, j), strict=True):
+        _same(g, vehicle_stream(s, k, j))
+
+
+def test_lazy_streams_make_each_chunk_once_and_in_place():
+    from phuav.sim import simulator as S
+
+    seeds = S._vehicle_seeds(11, 2 * S._CHUNK + 3)
+    lazy = S._LazyStreams(seeds, 1)
+    last = len(seeds) - 1
+    for i in (last, S._CHUNK - 1, S._CHUNK, 0):  # the last, partial chunk first
+        _same(lazy[i], S.vehicle_stream(11, i, 1))
+    assert len(lazy._made) == len(seeds)  # three chunks, each made once
+    g = lazy[5]
+    assert lazy[5] is g  # and kept: a stream goes on from where it was

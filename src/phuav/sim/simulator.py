@@ -604,6 +604,9 @@ _VEHICLE_KEY = 0x7E41C1E
 #: The streams of a vehicle, in the order of their spawn keys.
 _STREAMS = ("wind", "sensing", "force", "restart")
 
+#: Vehicles whose generators of one kind are made together (:class:`_LazyStreams`).
+_CHUNK = 1024
+
 
 def vehicle_stream(seed: int, index: int, j: int) -> np.random.Generator:
     """Generator ``j`` of vehicle ``index`` of a run seeded ``seed`` (``j`` in
@@ -624,9 +627,115 @@ def vehicle_streams(seed: int, index: int) -> list[np.random.Generator]:
     return [vehicle_stream(seed, index, j) for j in range(len(_STREAMS))]
 
 
+# -- the same generators, many at once ---------------------------------------------
+#
+# numpy's SeedSequence turns its entropy (the seed's and the spawn key's 32-bit
+# words) into a PCG64's 128-bit state and increment by a hash whose constants
+# evolve the same way for every input (O'Neill's seed_seq, numpy's
+# bit_generator.pyx: hashmix, mix, mix_entropy, generate_state).  Made one by one
+# that is ~9 of the ~12 µs a vehicle's generator costs, a third of the setup of a
+# 10 000-vehicle run with noise; here it is computed for a whole chunk of vehicles
+# at once, as uint32 arrays, and each PCG64 is seeded with its words.  The
+# generators are bit for bit :func:`vehicle_stream`'s (tests/test_streams.py
+# compares them on random seeds and indices, the seeds' and keys' words
+# included); only their ``bit_generator.seed_seq`` is a holder of those words, not
+# a SeedSequence.
+
+_SS_INIT_A, _SS_MULT_A = 0x43B0D7E5, 0x931E8875
+_SS_INIT_B, _SS_MULT_B = 0x8B51F9DD, 0x58F38DED
+_SS_MIX_L, _SS_MIX_R = 0xCA01F9DD, 0x4973F715
+_M32 = 0xFFFFFFFF
+
+
+def _words32(x: int) -> list[int]:
+    """A whole number >= 0 as numpy's SeedSequence reads it: 32-bit words, low first."""
+    out = [x & _M32]
+    x >>= 32
+    while x:
+        out.append(x & _M32)
+        x >>= 32
+    return out
+
+
+def _entropy(seed: int, index: int, j: int) -> list[int]:
+    """The words ``SeedSequence(seed, spawn_key=key)`` mixes (:func:`vehicle_stream`'s
+    key): the seed's, padded with zeros to the pool's 4 when there is a key, then
+    the key's."""
+    key = (j,) if not index else (_VEHICLE_KEY, index, j)
+    run = _words32(seed)
+    run += [0] * (4 - len(run))
+    return run + [w for k in key for w in _words32(k)]
+
+
+def _seed_states(entropy: np.ndarray) -> np.ndarray:
+    """(M, L) uint32 entropy words -> (M, 4) uint64, each row what
+    ``SeedSequence(...).generate_state(4, np.uint64)`` gives for it."""
+    M, L = entropy.shape
+    u = np.uint32
+    hc = _SS_INIT_A
+
+    def hashmix(v):
+        nonlocal hc
+        v = v ^ u(hc)
+        hc = (hc * _SS_MULT_A) & _M32
+        v = v * u(hc)
+        return v ^ (v >> u(16))
+
+    def mix(x, y):
+        r = u(_SS_MIX_L) * x - u(_SS_MIX_R) * y
+        return r ^ (r >> u(16))
+
+    with np.errstate(over="ignore"):  # uint32 arithmetic wraps, as the C code's does
+        pool = [hashmix(entropy[:, i] if i < L else np.zeros(M, u)) for i in range(4)]
+        for src in range(4):
+            for dst in range(4):
+                if src != dst:
+                    pool[dst] = mix(pool[dst], hashmix(pool[src]))
+        for src in range(4, L):
+            for dst in range(4):
+                pool[dst] = mix(pool[dst], hashmix(entropy[:, src]))
+        out = np.empty((M, 8), u)
+        h = _SS_INIT_B
+        for i in range(8):
+            v = pool[i % 4] ^ u(h)
+            h = (h * _SS_MULT_B) & _M32
+            v = v * u(h)
+            out[:, i] = v ^ (v >> u(16))
+    return out.view(np.uint64)
+
+
+class _SeedWords(np.random.bit_generator.ISeedSequence):
+    """A PCG64's seed words, computed already (:func:`_seed_states`)."""
+
+    __slots__ = ("words",)
+
+    def __init__(self, words: np.ndarray):
+        self.words = words
+
+    def generate_state(self, n_words, dtype=np.uint32):
+        if n_words != 4 or np.dtype(dtype) != np.uint64:  # PCG64 asks for exactly these
+            raise ValueError("these seed words seed a PCG64 only")
+        return self.words
+
+
+def _streams_of(seeds, j: int) -> list[np.random.Generator]:
+    """:func:`vehicle_stream` ``(s, k, j)`` for each ``(s, k)`` of ``seeds``, made at once."""
+    rows = [_entropy(s, k, j) for s, k in seeds]
+    out: list = [None] * len(rows)
+    by_length: dict = {}
+    for i, r in enumerate(rows):
+        by_length.setdefault(len(r), []).append(i)
+    for idx in by_length.values():
+        states = _seed_states(np.array([rows[i] for i in idx], dtype=np.uint32))
+        for i, w in zip(idx, states, strict=True):
+            out[i] = np.random.Generator(np.random.PCG64(_SeedWords(w)))
+    return out
+
+
 class _LazyStreams:
-    """Generator ``j`` of every vehicle, each made on its first use (~13 µs
-    apiece: a batch without that noise never makes them)."""
+    """Generator ``j`` of every vehicle, made on first use, a chunk of
+    :data:`_CHUNK` vehicles at a time (~4 µs apiece: a batch without that noise
+    never makes them)."""
 
     def __init__(self, seeds, j: int):
         self.seeds, self.j, self._made = seeds, j, {}
@@ -637,8 +746,10 @@ class _LazyStreams:
     def __getitem__(self, i: int) -> np.random.Generator:
         g = self._made.get(i)
         if g is None:
-            s, k = self.seeds[i]
-            g = self._made[i] = vehicle_stream(s, k, self.j)
+            a = i - i % _CHUNK
+            b = min(a + _CHUNK, len(self.seeds))
+            self._made.update(zip(range(a, b), _streams_of(self.seeds[a:b], self.j)))
+            g = self._made[i]
         return g
 
     def __iter__(self):
