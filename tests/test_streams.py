@@ -153,14 +153,39 @@ def test_streams_made_at_once_are_numpys_seed_sequences(seeds, j):
         _same(g, vehicle_stream(s, k, j))
 
 
-def test_lazy_streams_make_each_chunk_once_and_in_place():
+def test_lazy_streams_make_each_chunk_once_and_in_place(monkeypatch):
     from phuav.sim import simulator as S
 
+    made, real = [], S._streams_of
+
+    def counted(seeds, j):
+        made.append(len(seeds))
+        return real(seeds, j)
+
+    monkeypatch.setattr(S, "_streams_of", counted)
     seeds = S._vehicle_seeds(11, 2 * S._CHUNK + 3)
     lazy = S._LazyStreams(seeds, 1)
     last = len(seeds) - 1
     for i in (last, S._CHUNK - 1, S._CHUNK, 0):  # the last, partial chunk first
         _same(lazy[i], S.vehicle_stream(11, i, 1))
-    assert len(lazy._made) == len(seeds)  # three chunks, each made once
-    g = lazy[5]
-    assert lazy[5] is g  # and kept: a stream goes on from where it was
+    assert lazy[-1] is lazy[last]
+    assert made == [3, S._CHUNK, S._CHUNK]  # three chunks, each made once
+    ref = S.vehicle_stream(11, 5, 1)
+    first = lazy[5].standard_normal(4)
+    assert lazy[5] is lazy[5] and np.array_equal(first, ref.standard_normal(4))
+    assert np.array_equal(lazy[5].standard_normal(4), ref.standard_normal(4))  # goes on
+    assert lazy[-len(seeds)] is lazy[0]
+    for bad in (len(seeds), -len(seeds) - 1):
+        with pytest.raises(IndexError):
+            lazy[bad]
+    assert made == [3, S._CHUNK, S._CHUNK]
+
+
+def test_a_huge_whole_seed_is_a_seed_and_a_fraction_is_one_clear_error():
+    from phuav.sim.simulator import _vehicle_seeds
+
+    assert _vehicle_seeds(2**2000, 2) == [(2**2000, 0), (2**2000, 1)]
+    assert _vehicle_seeds(np.uint64(2**63 + 1), 1) == [(2**63 + 1, 0)]
+    for bad in (1.5, -1, True, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="seed must be a whole number"):
+            _vehicle_seeds(bad, 1)

@@ -48,7 +48,9 @@ holds too.
 from __future__ import annotations
 
 import functools
+import operator
 import os
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -639,7 +641,8 @@ def vehicle_streams(seed: int, index: int) -> list[np.random.Generator]:
 # generators are bit for bit :func:`vehicle_stream`'s (tests/test_streams.py
 # compares them on random seeds and indices, the seeds' and keys' words
 # included); only their ``bit_generator.seed_seq`` is a holder of those words, not
-# a SeedSequence.
+# a SeedSequence, so they cannot ``spawn`` (phuav never spawns from them).  On a
+# big-endian machine the generators are made one by one, by numpy.
 
 _SS_INIT_A, _SS_MULT_A = 0x43B0D7E5, 0x931E8875
 _SS_INIT_B, _SS_MULT_B = 0x8B51F9DD, 0x58F38DED
@@ -720,6 +723,8 @@ class _SeedWords(np.random.bit_generator.ISeedSequence):
 
 def _streams_of(seeds, j: int) -> list[np.random.Generator]:
     """:func:`vehicle_stream` ``(s, k, j)`` for each ``(s, k)`` of ``seeds``, made at once."""
+    if sys.byteorder != "little":  # the words' order was checked on little-endian only
+        return [vehicle_stream(s, k, j) for s, k in seeds]
     rows = [_entropy(s, k, j) for s, k in seeds]
     out: list = [None] * len(rows)
     by_length: dict = {}
@@ -746,8 +751,15 @@ class _LazyStreams:
     def __getitem__(self, i: int) -> np.random.Generator:
         g = self._made.get(i)
         if g is None:
+            n = len(self.seeds)
+            i = operator.index(i)
+            i += n if i < 0 else 0
+            if not 0 <= i < n:
+                raise IndexError(f"vehicle {i} of {n}")
+            g = self._made.get(i)
+        if g is None:
             a = i - i % _CHUNK
-            b = min(a + _CHUNK, len(self.seeds))
+            b = min(a + _CHUNK, n)
             self._made.update(zip(range(a, b), _streams_of(self.seeds[a:b], self.j)))
             g = self._made[i]
         return g
@@ -760,12 +772,11 @@ def _vehicle_seeds(seed, N: int) -> list[tuple[int, int]]:
     """(seed, stream index) of each vehicle, or one clear error."""
 
     def whole(x):
-        return (
-            not isinstance(x, (bool, np.bool_))
-            and isinstance(x, (int, np.integer, float, np.floating))
-            and float(x).is_integer()
-            and x >= 0
-        )
+        if isinstance(x, (bool, np.bool_)):
+            return False
+        if isinstance(x, (int, np.integer)):  # any size: no float() of a huge int
+            return x >= 0
+        return isinstance(x, (float, np.floating)) and float(x).is_integer() and x >= 0
 
     if whole(seed):
         return [(int(seed), i) for i in range(N)]
