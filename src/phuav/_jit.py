@@ -237,13 +237,25 @@ def _is_checked_text(fn, digest: str) -> bool:
     return hashlib.sha256(inspect.getsource(fn).encode()).hexdigest()[:16] == digest
 
 
-def _indented(text: str, source: str) -> str:
-    """``text`` (dedented lines) at the indentation its first line has in ``source``."""
-    first = text.splitlines()[0]
-    for line in source.splitlines():
-        if line.strip() == first.strip():
-            return textwrap.indent(text, line[: len(line) - len(line.lstrip())])
-    return text
+def _rewritten(method, stock_lines: str, new_lines: str, namespace: dict):
+    """numba's ``method`` compiled with ``stock_lines`` (which must occur once, at
+    any indentation) replaced by ``new_lines``, in ``namespace``; a traceback
+    names numba's file and, up to the replaced lines, its line numbers."""
+    lines, first = inspect.getsourcelines(method)
+    src = textwrap.dedent("".join(lines))
+    at = next(ln for ln in src.splitlines() if ln.strip() == stock_lines.splitlines()[0])
+    at = at[: len(at) - len(at.lstrip())]  # the stock lines' indentation
+    stock = textwrap.indent(stock_lines, at)
+    if src.count(stock) != 1:
+        raise ValueError(f"{method.__qualname__}: not the text this was written for")
+    tree = ast.parse(src.replace(stock, textwrap.indent(new_lines, at)))
+    ast.increment_lineno(tree, first - 1)
+    ns = dict(namespace, _phuav_owns=_phuav_owns)
+    exec(compile(tree, inspect.getsourcefile(method), "exec", dont_inherit=True), ns)
+    out = ns[method.__name__]
+    out.__doc__, out.__qualname__ = method.__doc__, method.__qualname__
+    out.stock = method
+    return out
 
 
 def _linear_inliner() -> bool:
@@ -258,16 +270,7 @@ def _linear_inliner() -> bool:
             return True  # installed already (this module was reloaded)
         if not all(_is_checked_text(getattr(worker, k), d) for k, d in _STOCK_SOURCES.items()):
             return False
-        lines, first = inspect.getsourcelines(worker.inline_ir)
-        src = textwrap.dedent("".join(lines))
-        stock = _indented(_STOCK_COPY, src)
-        if src.count(stock) != 1:
-            return False
-        tree = ast.parse(src.replace(stock, _indented(_LINEAR_COPY, src)))
-        ast.increment_lineno(tree, first - 1)  # tracebacks name numba's lines (+3 after copy_ir)
-        ns = dict(vars(ic), _phuav_owns=_phuav_owns)
-        exec(compile(tree, inspect.getsourcefile(worker), "exec", dont_inherit=True), ns)
-        linear_inline_ir = ns["inline_ir"]
+        linear_inline_ir = _rewritten(worker.inline_ir, _STOCK_COPY, _LINEAR_COPY, vars(ic))
     except Exception:  # pragma: no cover - numba's code is not what this was written for
         return False
     stock_inline_function = worker.inline_function
@@ -469,27 +472,6 @@ else:
 """,
     ),
 }
-
-
-def _rewritten(method, stock_lines: str, new_lines: str, namespace: dict):
-    """numba's ``method`` compiled with ``stock_lines`` (which must occur once, at
-    any indentation) replaced by ``new_lines``, in ``namespace``; a traceback
-    names numba's file and, up to the replaced lines, its line numbers."""
-    lines, first = inspect.getsourcelines(method)
-    src = textwrap.dedent("".join(lines))
-    at = next(ln for ln in src.splitlines() if ln.strip() == stock_lines.splitlines()[0])
-    at = at[: len(at) - len(at.lstrip())]  # the stock lines' indentation
-    stock = textwrap.indent(stock_lines, at)
-    if src.count(stock) != 1:
-        raise ValueError(f"{method.__qualname__}: not the text this was written for")
-    tree = ast.parse(src.replace(stock, textwrap.indent(new_lines, at)))
-    ast.increment_lineno(tree, first - 1)
-    ns = dict(namespace, _phuav_owns=_phuav_owns)
-    exec(compile(tree, inspect.getsourcefile(method), "exec", dont_inherit=True), ns)
-    out = ns[method.__name__]
-    out.__doc__, out.__qualname__ = method.__doc__, method.__qualname__
-    out.stock = method
-    return out
 
 
 def _inlined_overloads_typed_only() -> bool:

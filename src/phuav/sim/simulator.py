@@ -620,8 +620,13 @@ def vehicle_stream(seed: int, index: int, j: int) -> np.random.Generator:
     the others, built directly (a child is the seed sequence whose spawn key is
     its parent's plus j): independent of the batch size and of the other vehicles.
     """
-    key = (int(j),) if not index else (_VEHICLE_KEY, int(index), int(j))
+    key = _spawn_key(index, j)
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=key)))
+
+
+def _spawn_key(index: int, j: int) -> tuple[int, ...]:
+    """The spawn key of generator ``j`` of vehicle ``index`` (:func:`vehicle_stream`)."""
+    return (int(j),) if not index else (_VEHICLE_KEY, int(index), int(j))
 
 
 def vehicle_streams(seed: int, index: int) -> list[np.random.Generator]:
@@ -664,7 +669,7 @@ def _entropy(seed: int, index: int, j: int) -> list[int]:
     """The words ``SeedSequence(seed, spawn_key=key)`` mixes (:func:`vehicle_stream`'s
     key): the seed's, padded with zeros to the pool's 4 when there is a key, then
     the key's."""
-    key = (j,) if not index else (_VEHICLE_KEY, index, j)
+    key = _spawn_key(index, j)
     run = _words32(seed)
     run += [0] * (4 - len(run))
     return run + [w for k in key for w in _words32(k)]
